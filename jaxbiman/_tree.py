@@ -1,0 +1,28 @@
+"""Small pytree helpers shared by the package (no physics)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def cast_floating(tree, dtype):
+    """Cast every floating leaf of ``tree`` to ``dtype`` (e.g. ``jnp.float32`` for accelerators).
+
+    Integer and boolean leaves are left alone, so static structure and flags survive.
+    """
+
+    def cast(x):
+        if isinstance(x, (jax.Array, np.ndarray, float)) and jnp.issubdtype(
+            jnp.asarray(x).dtype, jnp.floating
+        ):
+            return jnp.asarray(x, dtype=dtype)
+        return x
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def is_concrete(tree) -> bool:
+    """True when no leaf of ``tree`` is a tracer (so values can be validated in Python)."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))

@@ -1,0 +1,182 @@
+"""Torque composition for one arm: eqs. (14)-(16), (19), (21)-(23), (26), (33)-(34).
+
+One controller covers every scenario of the paper; which terms act is configuration: a law
+whose gains are zero keeps its adapted terms at exactly zero (they start at zero, eq. (17)).
+
+    tau_u = tau_r + tau_x + tau_j                                   eq. (23) / (26) / (34)
+    tau_r = M qdd* + C(q, qd) qd* + G - L eps                        eq. (14)
+    tau_x = J^T (-F_x - K_x e_x - D_x ed_x)                          eqs. (21)-(22)
+    tau_j = -tau - K e - D ed   (rows masked by Gamma in eq. (32))   eqs. (15), (33)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import adaptation
+from .adaptation import AdaptiveLaw, AdaptiveState
+
+__all__ = [
+    "Controller",
+    "ControllerState",
+    "Errors",
+    "Torques",
+    "MARGIN_SPACES",
+    "paper_task_law",
+    "paper_joint_law",
+    "init",
+    "orientation_error",
+    "errors",
+    "step",
+]
+
+MARGIN_SPACES = ("joint", "task")
+
+
+def paper_task_law(form: str = "per_step") -> AdaptiveLaw:
+    """Task-space gains of eq. (27): Q_F, Q_Kx, Q_Dx, a = 0.2, b = 3."""
+    return AdaptiveLaw(
+        q_force=jnp.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0]),
+        q_stiffness=jnp.array([5.0, 20.0, 1.0, 10.0, 0.1, 0.1]) * 1e3,
+        q_damping=jnp.array([1.0, 1.0, 1.0, 1.0, 1.0, 5.0]),
+        a=0.2,
+        b=3.0,
+        mask=jnp.ones(6),
+        form=form,
+    )
+
+
+def paper_joint_law(form: str = "per_step") -> AdaptiveLaw:
+    """Joint-space gains of eq. (35) (Q_tau = Q_F, Q_K = Q_Kx, Q_D = Q_Dx) on the proximal
+    joints, Gamma = diag(1, 1, 0, 0, 0, 0), eqs. (31)-(32)."""
+    task = paper_task_law(form)
+    return dataclasses.replace(task, mask=jnp.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+
+
+def _zero_gains(law: AdaptiveLaw) -> AdaptiveLaw:
+    z = jnp.zeros_like(jnp.asarray(law.q_force, float))
+    return dataclasses.replace(law, q_force=z, q_stiffness=z, q_damping=z)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """Gains of the hybrid controller, shared by both arms.
+
+    Attributes:
+        kappa: () sliding-error weight kappa in eps = ed + kappa e, 1/s (eq. (27): 20).
+        margin: (n,) diagonal of the stability margin L, eq. (28): [5, 10, 20, 1, 1, 1].
+        task: task-space law, eq. (20) (zero gains switch it off).
+        joint: joint-space law, eqs. (17)/(32) (zero gains switch it off).
+        margin_space: static; ``'joint'`` (L eps with joint eps, as the text says) or
+            ``'task'`` (J^T L eps_x), PAPER_NOTES 10.
+    """
+
+    kappa: jax.Array = 20.0
+    margin: jax.Array = dataclasses.field(
+        default_factory=lambda: jnp.array([5.0, 10.0, 20.0, 1.0, 1.0, 1.0])
+    )
+    task: AdaptiveLaw = dataclasses.field(default_factory=paper_task_law)
+    joint: AdaptiveLaw = dataclasses.field(default_factory=lambda: _zero_gains(paper_joint_law()))
+    margin_space: str = dataclasses.field(default="joint", metadata=dict(static=True))
+
+    def without_task(self) -> Controller:
+        """A copy with the task-space law switched off (zero gains)."""
+        return dataclasses.replace(self, task=_zero_gains(self.task))
+
+    def without_joint(self) -> Controller:
+        """A copy with the joint-space law switched off (zero gains)."""
+        return dataclasses.replace(self, joint=_zero_gains(self.joint))
+
+
+class ControllerState(NamedTuple):
+    """Adapted terms of one arm: task space (F_x, K_x, D_x) and joint space (tau, K, D)."""
+
+    task: AdaptiveState
+    joint: AdaptiveState
+
+
+class Errors(NamedTuple):
+    """Tracking errors of one arm (eqs. (16), (19)); world frame for task space.
+
+    e, ed, eps: (n,) joint error rad, rate rad/s, sliding error rad/s.
+    e_x, ed_x, eps_x: (6,) task error [m; rad], rate [m/s; rad/s], sliding error.
+    """
+
+    e: jax.Array
+    ed: jax.Array
+    eps: jax.Array
+    e_x: jax.Array
+    ed_x: jax.Array
+    eps_x: jax.Array
+
+
+class Torques(NamedTuple):
+    """Joint torques (n,) N m of one arm: total and its parts (eqs. (14), (22), (15)/(33))."""
+
+    total: jax.Array
+    basic: jax.Array
+    task: jax.Array
+    joint: jax.Array
+
+
+def init(n: int, dtype=float) -> ControllerState:
+    """All adapted terms zero."""
+    return ControllerState(adaptation.init(6, dtype), adaptation.init(n, dtype))
+
+
+def orientation_error(R, R_ref):
+    """Rotation error (3,) rad of R relative to R_ref (both (3, 3), world frame).
+
+    vee of the skew part of R R_ref^T: the rotation vector for small errors and consistent with
+    the geometric Jacobian's angular rows (PAPER_NOTES 8).
+    """
+    A = R @ R_ref.T
+    return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+
+
+def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref) -> Errors:
+    """Joint errors, eq. (16), and task errors, eq. (19).
+
+    x, x_ref (3,) m; R, R_ref (3, 3); xd, xd_ref (6,) [m/s; rad/s]: actual and reference.
+    """
+    e = q - q_ref  # eq. (16)
+    ed = qd - qd_ref
+    e_x = jnp.concatenate([x - x_ref, orientation_error(R, R_ref)])  # eq. (19)
+    ed_x = xd - xd_ref
+    return Errors(e, ed, ed + kappa * e, e_x, ed_x, ed_x + kappa * e_x)
+
+
+def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis, gravity,
+         jac_world, qd_ref, qdd_ref, dt):
+    """Adapt, then compose the control torque of one arm.
+
+    Args:
+        ctrl: gains; state: adapted terms at t - dt; err: errors at t.
+        mass (n, n), coriolis (n, n) = C(q, qd), gravity (n,): dynamics at the measured q.
+        jac_world: (6, n) geometric Jacobian in the world frame.
+        qd_ref, qdd_ref: (n,) joint reference rate and acceleration.
+        dt: control period, s.
+
+    Returns:
+        ``(new_state, torques)``: adapted terms at t and :class:`Torques`.
+    """
+    task = adaptation.update(ctrl.task, state.task, err.e_x, err.ed_x, err.eps_x, dt)  # eq. (20)
+    joint = adaptation.update(ctrl.joint, state.joint, err.e, err.ed, err.eps, dt)  # eq. (32)
+    if ctrl.margin_space == "joint":
+        margin = ctrl.margin * err.eps
+    elif ctrl.margin_space == "task":
+        margin = jac_world.T @ (ctrl.margin * err.eps_x)
+    else:
+        raise ValueError(
+            f"Controller.margin_space must be one of {MARGIN_SPACES}, got {ctrl.margin_space!r}"
+        )
+    basic = mass @ qdd_ref + coriolis @ qd_ref + gravity - margin  # eq. (14)
+    tau_x = jac_world.T @ adaptation.feedback(task, err.e_x, err.ed_x)  # eqs. (21)-(22)
+    tau_j = ctrl.joint.mask * adaptation.feedback(joint, err.e, err.ed)  # eqs. (15), (33)
+    total = basic + tau_x + tau_j  # eq. (23) / (26) / (34)
+    return ControllerState(task, joint), Torques(total, basic, tau_x, tau_j)

@@ -1,0 +1,189 @@
+"""Numbers from rollouts: a streaming accumulator over log rows, and :func:`summarise`.
+
+One definition serves both paths: :func:`summarise` folds :func:`update` over a stored
+:class:`~jaxbiman.simulate.Log`; :func:`jaxbiman.simulate.evaluate` folds the same update inside
+the rollout's scan without storing the log. Only rows whose state was live count.
+
+Effort is never defined in the paper (PAPER_NOTES 15): ``effort`` is the integral of
+||tau_u||^2 dt, ``adaptive_effort`` the same for the adaptive terms alone (tau_x + tau_j).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Summary", "Accumulator", "init", "update", "finalize", "summarise", "to_json"]
+
+
+class Accumulator(NamedTuple):
+    """Running sums over live control steps (arms on the leading axis of each field)."""
+
+    count: jax.Array  # () live steps
+    time: jax.Array  # () live time, s
+    sum_eps2: jax.Array  # (2,) sum ||eps_x||^2
+    max_eps: jax.Array  # (2,)
+    sum_pos2: jax.Array  # (2,) sum ||x - x*||^2
+    max_pos: jax.Array  # (2,)
+    peak_k: jax.Array  # (2, 6) max |diag K_x|
+    sum_k: jax.Array  # (2, 6) sum |diag K_x|
+    peak_d: jax.Array  # (2, 6)
+    sum_d: jax.Array  # (2, 6)
+    peak_f: jax.Array  # (2, 6) max |F_x|
+    sum_f: jax.Array  # (2, 6)
+    peak_kj: jax.Array  # (2, n) max |diag K_sh|
+    peak_dj: jax.Array  # (2, n)
+    effort: jax.Array  # (2,) sum ||tau_u||^2 dt
+    adaptive_effort: jax.Array  # (2,)
+    failure: jax.Array  # () int32
+    failure_time: jax.Array  # () s
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Summary:
+    """Outcome of one rollout (arms: index 0 left, 1 right). Indexable by field name too.
+
+    Attributes:
+        completed: () bool, no failure over the horizon.
+        failure: () int32 code: 0 none, 1 dropped, 2 unstable.
+        failure_time_s: () s at the end of the failing control step; nan if none.
+        rms_tracking_error: (2,) RMS over time of ||eps_x||.
+        max_tracking_error: (2,) max over time of ||eps_x||.
+        rms_position_error_m: (2,) RMS of ||x - x*||, m.
+        max_position_error_m: (2,) max of ||x - x*||, m.
+        peak_stiffness_diag, mean_abs_stiffness_diag: (2, 6) max and mean of |diag K_x|.
+        peak_damping_diag, mean_abs_damping_diag: (2, 6) same for D_x.
+        peak_force, mean_abs_force: (2, 6) same for F_x.
+        peak_joint_stiffness_diag, peak_joint_damping_diag: (2, n) max |diag K_sh|, |diag D_sh|.
+        effort: (2,) integral of ||tau_u||^2 dt, N^2 m^2 s.
+        adaptive_effort: (2,) integral of ||tau_x + tau_j||^2 dt, N^2 m^2 s.
+        duration_s: () live simulated time, s.
+    """
+
+    completed: jax.Array
+    failure: jax.Array
+    failure_time_s: jax.Array
+    rms_tracking_error: jax.Array
+    max_tracking_error: jax.Array
+    rms_position_error_m: jax.Array
+    max_position_error_m: jax.Array
+    peak_stiffness_diag: jax.Array
+    mean_abs_stiffness_diag: jax.Array
+    peak_damping_diag: jax.Array
+    mean_abs_damping_diag: jax.Array
+    peak_force: jax.Array
+    mean_abs_force: jax.Array
+    peak_joint_stiffness_diag: jax.Array
+    peak_joint_damping_diag: jax.Array
+    effort: jax.Array
+    adaptive_effort: jax.Array
+    duration_s: jax.Array
+
+    def __getitem__(self, key: str):
+        return getattr(self, key)
+
+    def keys(self):
+        """Field names, as for a dict."""
+        return [f.name for f in dataclasses.fields(self)]
+
+
+def init(n: int, dtype=float) -> Accumulator:
+    """Empty accumulator for arms with n joints."""
+    z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
+    zero = jnp.zeros((), dtype)
+    return Accumulator(zero, zero, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
+                       jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype))
+
+
+def update(acc: Accumulator, row) -> Accumulator:
+    """Fold one log row (a :class:`~jaxbiman.simulate.Log` slice) into the accumulator."""
+    live = row.alive
+    w = live.astype(acc.sum_eps2.dtype)
+    eps = jnp.linalg.norm(row.eps_x, axis=-1)
+    pos = jnp.linalg.norm(row.e_x[:, :3], axis=-1)
+    k, d, f = jnp.abs(row.stiffness_diag), jnp.abs(row.damping_diag), jnp.abs(row.force)
+    keep_max = lambda old, new: jnp.where(live, jnp.maximum(old, new), old)
+    tau_adaptive = row.tau_task + row.tau_joint
+    first_failure = (acc.failure == 0) & (row.failure != 0)
+    return Accumulator(
+        count=acc.count + w,
+        time=acc.time + w * row.dt,
+        sum_eps2=acc.sum_eps2 + w * eps**2,
+        max_eps=keep_max(acc.max_eps, eps),
+        sum_pos2=acc.sum_pos2 + w * pos**2,
+        max_pos=keep_max(acc.max_pos, pos),
+        peak_k=keep_max(acc.peak_k, k),
+        sum_k=acc.sum_k + w * k,
+        peak_d=keep_max(acc.peak_d, d),
+        sum_d=acc.sum_d + w * d,
+        peak_f=keep_max(acc.peak_f, f),
+        sum_f=acc.sum_f + w * f,
+        peak_kj=keep_max(acc.peak_kj, jnp.abs(row.joint_stiffness_diag)),
+        peak_dj=keep_max(acc.peak_dj, jnp.abs(row.joint_damping_diag)),
+        effort=acc.effort + w * row.dt * jnp.sum(row.tau**2, axis=-1),
+        adaptive_effort=acc.adaptive_effort + w * row.dt * jnp.sum(tau_adaptive**2, axis=-1),
+        failure=jnp.where(first_failure, row.failure, acc.failure),
+        failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
+    )
+
+
+def finalize(acc: Accumulator) -> Summary:
+    """Turn running sums into a :class:`Summary`."""
+    n = jnp.maximum(acc.count, 1.0)
+    return Summary(
+        completed=acc.failure == 0,
+        failure=acc.failure,
+        failure_time_s=acc.failure_time,
+        rms_tracking_error=jnp.sqrt(acc.sum_eps2 / n),
+        max_tracking_error=acc.max_eps,
+        rms_position_error_m=jnp.sqrt(acc.sum_pos2 / n),
+        max_position_error_m=acc.max_pos,
+        peak_stiffness_diag=acc.peak_k,
+        mean_abs_stiffness_diag=acc.sum_k / n,
+        peak_damping_diag=acc.peak_d,
+        mean_abs_damping_diag=acc.sum_d / n,
+        peak_force=acc.peak_f,
+        mean_abs_force=acc.sum_f / n,
+        peak_joint_stiffness_diag=acc.peak_kj,
+        peak_joint_damping_diag=acc.peak_dj,
+        effort=acc.effort,
+        adaptive_effort=acc.adaptive_effort,
+        duration_s=acc.time,
+    )
+
+
+@jax.jit
+def _summarise(log) -> Summary:
+    n = log.q.shape[-1]
+    acc, _ = jax.lax.scan(lambda a, row: (update(a, row), None), init(n, log.q.dtype), log)
+    return finalize(acc)
+
+
+def summarise(log) -> Summary:
+    """Per-scenario outcome of a :class:`~jaxbiman.simulate.Log`, as arrays (see
+    :class:`Summary`; the fields of ``summary.json``)."""
+    return _summarise(log)
+
+
+_FAILURES = {0: None, 1: "dropped", 2: "unstable"}
+
+
+def to_json(summary: Summary) -> dict:
+    """Plain-Python dict of one (unbatched) summary, failure as null/'dropped'/'unstable'."""
+    out = {}
+    for key in summary.keys():
+        value = np.asarray(summary[key])
+        if key == "failure":
+            out[key] = _FAILURES[int(value)]
+        elif key == "completed":
+            out[key] = bool(value)
+        elif key == "failure_time_s":
+            out[key] = None if np.isnan(value) else float(value)
+        else:
+            out[key] = value.tolist()
+    return out

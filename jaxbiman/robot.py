@@ -1,0 +1,414 @@
+"""Rigid-body dynamics of a serial arm described by standard Denavit-Hartenberg rows.
+
+Pure maths: nothing here knows of Pumas, balls or controllers. Every function takes an
+:class:`Arm` (an immutable pytree) and one configuration; batch with ``jax.vmap``.
+
+Conventions (SI units throughout):
+
+* link ``i`` frame: ``T_i = T_{i-1} Rz(theta_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``;
+* centres of mass and inertia tensors are expressed in the link's own frame, inertia about
+  the centre of mass (as in Corke's Robotics Toolbox);
+* the geometric Jacobian has rows ``[v; omega]`` in the base frame, for the origin of the last
+  frame;
+* gravity is the vector ``arm.gravity`` (default 9.81 m/s^2 along -z of the base);
+* motor (armature) inertia adds ``Jm G^2`` to the diagonal of the mass matrix; friction is the
+  toolbox's model ``G^2 B qd + |G| Tc(sign qd)`` with a smooth ``tanh`` sign.
+
+The mass matrix is assembled from link Jacobians, ``M = sum_i m_i Jv_i^T Jv_i +
+Jw_i^T R_i I_i R_i^T Jw_i``; the Coriolis matrix is built from the Christoffel symbols of ``M``,
+whose derivative comes from forward-mode autodiff of the same pass (so ``Mdot - 2C`` is skew).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Arm",
+    "ArmTerms",
+    "make_arm",
+    "fkine",
+    "jacobian",
+    "mass_matrix",
+    "coriolis_matrix",
+    "coriolis_times",
+    "gravity_torque",
+    "friction_torque",
+    "inverse_dynamics",
+    "forward_dynamics",
+    "arm_terms",
+    "link_frames",
+    "point_jacobian",
+]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """A serial arm with revolute joints. Every field is a pytree leaf (vmap/grad-able).
+
+    Attributes:
+        d: (n,) DH link offsets along z, m.
+        a: (n,) DH link lengths along x, m.
+        alpha: (n,) DH link twists about x, rad.
+        offset: (n,) joint angle offsets added to q, rad.
+        mass: (n,) link masses, kg.
+        com: (n, 3) centre of mass of each link in its own frame, m.
+        inertia: (n, 3, 3) inertia tensor about the centre of mass, link frame, kg m^2.
+        motor_inertia: (n,) rotor inertia Jm seen at the motor, kg m^2.
+        gear_ratio: (n,) gear ratio G (motor speed / joint speed), dimensionless.
+        viscous: (n,) viscous friction B at the motor, N m s/rad.
+        coulomb: (n, 2) Coulomb friction at the motor, [for qd > 0, for qd < 0], N m.
+        coulomb_velocity: () joint speed over which the smooth Coulomb sign saturates, rad/s.
+        qlim: (n, 2) joint limits [min, max], rad (informational; not enforced by dynamics).
+        gravity: (3,) gravitational acceleration in the base frame, m/s^2.
+    """
+
+    d: jax.Array
+    a: jax.Array
+    alpha: jax.Array
+    offset: jax.Array
+    mass: jax.Array
+    com: jax.Array
+    inertia: jax.Array
+    motor_inertia: jax.Array
+    gear_ratio: jax.Array
+    viscous: jax.Array
+    coulomb: jax.Array
+    coulomb_velocity: jax.Array
+    qlim: jax.Array
+    gravity: jax.Array
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.d.shape[-1]
+
+    @property
+    def armature(self) -> jax.Array:
+        """(n,) reflected motor inertia Jm G^2 at the joint, kg m^2."""
+        return self.motor_inertia * self.gear_ratio**2
+
+
+def make_arm(
+    *,
+    d,
+    a,
+    alpha,
+    mass,
+    com,
+    inertia,
+    offset=None,
+    motor_inertia=None,
+    gear_ratio=None,
+    viscous=None,
+    coulomb=None,
+    coulomb_velocity=0.01,
+    qlim=None,
+    gravity=(0.0, 0.0, -9.81),
+) -> Arm:
+    """Build and validate an :class:`Arm` (float64 numpy inputs, any array-like).
+
+    Raises:
+        ValueError: naming the link and the field when a shape is wrong, a mass is negative or
+            an inertia tensor is not symmetric positive semi-definite.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    if d.ndim != 1 or d.shape[0] == 0:
+        raise ValueError(f"Arm.d must be a non-empty 1-D array of link offsets, got shape {d.shape}")
+    n = d.shape[0]
+
+    def vec(name, x, shape, default=0.0):
+        x = np.full(shape, default, dtype=np.float64) if x is None else np.asarray(x, np.float64)
+        if x.shape != shape:
+            raise ValueError(f"Arm.{name} must have shape {shape}, got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"Arm.{name} must be finite, got {x}")
+        return x
+
+    fields = dict(
+        d=vec("d", d, (n,)),
+        a=vec("a", a, (n,)),
+        alpha=vec("alpha", alpha, (n,)),
+        offset=vec("offset", offset, (n,)),
+        mass=vec("mass", mass, (n,)),
+        com=vec("com", com, (n, 3)),
+        inertia=vec("inertia", inertia, (n, 3, 3)),
+        motor_inertia=vec("motor_inertia", motor_inertia, (n,)),
+        gear_ratio=vec("gear_ratio", gear_ratio, (n,), default=1.0),
+        viscous=vec("viscous", viscous, (n,)),
+        coulomb=vec("coulomb", coulomb, (n, 2)),
+        coulomb_velocity=vec("coulomb_velocity", coulomb_velocity, ()),
+        qlim=vec("qlim", np.tile([-np.pi, np.pi], (n, 1)) if qlim is None else qlim, (n, 2)),
+        gravity=vec("gravity", gravity, (3,)),
+    )
+    for i in range(n):
+        link = f"link {i + 1}"
+        if fields["mass"][i] < 0:
+            raise ValueError(f"Arm.mass of {link} must be >= 0 kg, got {fields['mass'][i]}")
+        inertia_i = fields["inertia"][i]
+        if not np.allclose(inertia_i, inertia_i.T, atol=1e-12):
+            raise ValueError(f"Arm.inertia of {link} must be symmetric, got {inertia_i.tolist()}")
+        eig = np.linalg.eigvalsh(inertia_i)
+        if eig.min() < -1e-12:
+            raise ValueError(
+                f"Arm.inertia of {link} must be positive semi-definite (eigenvalues >= 0 kg m^2), "
+                f"got eigenvalues {eig.tolist()}"
+            )
+        if fields["motor_inertia"][i] < 0:
+            raise ValueError(
+                f"Arm.motor_inertia of {link} must be >= 0 kg m^2, got {fields['motor_inertia'][i]}"
+            )
+        if fields["viscous"][i] < 0:
+            raise ValueError(f"Arm.viscous of {link} must be >= 0, got {fields['viscous'][i]}")
+        if fields["qlim"][i, 0] >= fields["qlim"][i, 1]:
+            raise ValueError(f"Arm.qlim of {link} must have min < max, got {fields['qlim'][i]}")
+    if fields["coulomb_velocity"] <= 0:
+        raise ValueError(f"Arm.coulomb_velocity must be > 0 rad/s, got {fields['coulomb_velocity']}")
+    return Arm(**{k: jnp.asarray(v) for k, v in fields.items()})
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def _as_vector(name: str, fn: str, x, n: int) -> jax.Array:
+    """Check at trace time that ``x`` is a real (n,) vector; integers are promoted to float."""
+    x = jnp.asarray(x)
+    if x.shape != (n,):
+        raise ValueError(
+            f"{fn}: argument '{name}' must have shape ({n},) (vmap for batches), got {x.shape}"
+        )
+    if jnp.issubdtype(x.dtype, jnp.complexfloating) or x.dtype == jnp.bool_:
+        raise TypeError(f"{fn}: argument '{name}' must be a real floating array, got {x.dtype}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
+def _check_arm(arm, fn: str) -> None:
+    if not isinstance(arm, Arm):
+        raise TypeError(f"{fn}: argument 'arm' must be a jaxbiman.Arm, got {type(arm).__name__}")
+    if arm.d.ndim != 1:
+        raise ValueError(
+            f"{fn}: argument 'arm' holds a batch of arms (d has shape {arm.d.shape}); "
+            "use jax.vmap over it"
+        )
+
+
+# --------------------------------------------------------------------------- kinematics
+
+
+def _dh(theta, d, a, alpha):
+    """Standard DH transform Rz(theta) Tz(d) Tx(a) Rx(alpha), (4, 4)."""
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+    zero, one = jnp.zeros_like(ct), jnp.ones_like(ct)
+    return jnp.stack(
+        [
+            jnp.stack([ct, -st * ca, st * sa, a * ct]),
+            jnp.stack([st, ct * ca, -ct * sa, a * st]),
+            jnp.stack([zero, sa, ca, d * one]),
+            jnp.stack([zero, zero, zero, one]),
+        ]
+    )
+
+
+def link_frames(arm: Arm, q) -> jax.Array:
+    """Poses of frames 0..n in the base frame, shape (n+1, 4, 4); frame 0 is the base."""
+    _check_arm(arm, "link_frames")
+    q = _as_vector("q", "link_frames", q, arm.n)
+    return _frames(arm, q)
+
+
+def _frames(arm: Arm, q):
+    dtype = q.dtype
+    T = jnp.eye(4, dtype=dtype)
+    out = [T]
+    for i in range(arm.n):  # static loop over links, unrolled at trace time
+        T = T @ _dh(q[i] + arm.offset[i], arm.d[i], arm.a[i], arm.alpha[i]).astype(dtype)
+        out.append(T)
+    return jnp.stack(out)
+
+
+def point_jacobian(frames, p, upto: int) -> jax.Array:
+    """Geometric Jacobian (6, n) of a point ``p`` (3,) rigidly attached to link ``upto``.
+
+    ``frames`` is the (n+1, 4, 4) output of :func:`link_frames`; columns of joints beyond
+    ``upto`` are zero.
+    """
+    n = frames.shape[0] - 1
+    z = frames[:-1, :3, 2]  # (n, 3) joint axes z_{j-1}
+    o = frames[:-1, :3, 3]  # (n, 3) joint origins o_{j-1}
+    mask = (jnp.arange(n) < upto).astype(frames.dtype)[:, None]
+    jv = jnp.cross(z, p[None, :] - o) * mask
+    jw = z * mask
+    return jnp.concatenate([jv.T, jw.T], axis=0)
+
+
+def _link_jacobians(arm: Arm, frames):
+    """Linear (n_links, n_joints, 3) and angular Jacobians of every link's centre of mass."""
+    n = arm.n
+    R = frames[1:, :3, :3]
+    pc = jnp.einsum("lij,lj->li", R, arm.com.astype(frames.dtype)) + frames[1:, :3, 3]  # (n, 3)
+    z = frames[:-1, :3, 2]
+    o = frames[:-1, :3, 3]
+    mask = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(frames.dtype)  # joint j <= link l
+    jv = jnp.cross(z[None, :, :], pc[:, None, :] - o[None, :, :]) * mask[..., None]
+    jw = z[None, :, :] * mask[..., None]
+    return jv, jw, R
+
+
+def _mass_and_gravity(arm: Arm, frames):
+    jv, jw, R = _link_jacobians(arm, frames)
+    dt = frames.dtype
+    inertia_base = jnp.einsum("lij,ljk,lmk->lim", R, arm.inertia.astype(dt), R)  # R I R^T
+    M = jnp.einsum("l,ljk,lmk->jm", arm.mass.astype(dt), jv, jv)
+    M = M + jnp.einsum("ljk,lkp,lmp->jm", jw, inertia_base, jw)
+    M = M + jnp.diag(arm.armature.astype(dt))
+    G = -jnp.einsum("l,ljk,k->j", arm.mass.astype(dt), jv, arm.gravity.astype(dt))
+    return M, G
+
+
+def _ee_jacobian(frames):
+    return point_jacobian(frames, frames[-1, :3, 3], frames.shape[0] - 1)
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def fkine(arm: Arm, q) -> jax.Array:
+    """Pose (4, 4) of the end-effector (last DH) frame in the base frame; q in rad, shape (n,)."""
+    _check_arm(arm, "fkine")
+    q = _as_vector("q", "fkine", q, arm.n)
+    return _frames(arm, q)[-1]
+
+
+def jacobian(arm: Arm, q) -> jax.Array:
+    """Geometric Jacobian (6, n) in the base frame, rows [v (m/s); omega (rad/s)] per rad/s."""
+    _check_arm(arm, "jacobian")
+    q = _as_vector("q", "jacobian", q, arm.n)
+    return _ee_jacobian(_frames(arm, q))
+
+
+def mass_matrix(arm: Arm, q) -> jax.Array:
+    """Joint-space inertia matrix M(q), (n, n), kg m^2, including armature Jm G^2."""
+    _check_arm(arm, "mass_matrix")
+    q = _as_vector("q", "mass_matrix", q, arm.n)
+    return _mass_and_gravity(arm, _frames(arm, q))[0]
+
+
+def gravity_torque(arm: Arm, q) -> jax.Array:
+    """Joint torque (n,), N m, that holds the arm still against ``arm.gravity``."""
+    _check_arm(arm, "gravity_torque")
+    q = _as_vector("q", "gravity_torque", q, arm.n)
+    return _mass_and_gravity(arm, _frames(arm, q))[1]
+
+
+def _christoffel(dM, qd):
+    """C(q, qd) (n, n) from dM[i, j, k] = dM_ij/dq_k (Christoffel symbols of the first kind)."""
+    return 0.5 * (
+        jnp.einsum("ijk,k->ij", dM, qd)
+        + jnp.einsum("ikj,k->ij", dM, qd)
+        - jnp.einsum("jki,k->ij", dM, qd)
+    )
+
+
+def _mass_jacobian(arm: Arm, q):
+    """(dM (n, n, n), (frames, M, G)): one forward-mode pass gives M, its derivative and G."""
+
+    def f(q):
+        frames = _frames(arm, q)
+        M, G = _mass_and_gravity(arm, frames)
+        return M, (frames, M, G)
+
+    return jax.jacfwd(f, has_aux=True)(q)
+
+
+def coriolis_matrix(arm: Arm, q, qd) -> jax.Array:
+    """Coriolis/centrifugal matrix C(q, qd) (n, n) in Christoffel form: Mdot - 2C is skew."""
+    _check_arm(arm, "coriolis_matrix")
+    q = _as_vector("q", "coriolis_matrix", q, arm.n)
+    qd = _as_vector("qd", "coriolis_matrix", qd, arm.n)
+    dM, _ = _mass_jacobian(arm, q)
+    return _christoffel(dM, qd)
+
+
+def friction_torque(arm: Arm, qd) -> jax.Array:
+    """Joint friction torque (n,), N m, opposing motion: G^2 B qd + |G| Tc(qd), smooth sign."""
+    _check_arm(arm, "friction_torque")
+    qd = _as_vector("qd", "friction_torque", qd, arm.n)
+    return _friction(arm, qd)
+
+
+def _friction(arm: Arm, qd):
+    dt = qd.dtype
+    G = arm.gear_ratio.astype(dt)
+    s = jnp.tanh(qd / arm.coulomb_velocity.astype(dt))
+    tc_pos, tc_neg = arm.coulomb[:, 0].astype(dt), arm.coulomb[:, 1].astype(dt)
+    coulomb = s * (0.5 * (tc_pos - tc_neg) + 0.5 * (tc_pos + tc_neg) * s)
+    return G**2 * arm.viscous.astype(dt) * qd + jnp.abs(G) * coulomb
+
+
+def inverse_dynamics(arm: Arm, q, qd, qdd) -> jax.Array:
+    """Joint torque (n,), N m: M(q) qdd + C(q, qd) qd + G(q) + friction(qd)."""
+    _check_arm(arm, "inverse_dynamics")
+    q = _as_vector("q", "inverse_dynamics", q, arm.n)
+    qd = _as_vector("qd", "inverse_dynamics", qd, arm.n)
+    qdd = _as_vector("qdd", "inverse_dynamics", qdd, arm.n)
+    dM, (_, M, G) = _mass_jacobian(arm, q)
+    return M @ qdd + _christoffel(dM, qd) @ qd + G + _friction(arm, qd)
+
+
+def forward_dynamics(arm: Arm, q, qd, tau) -> jax.Array:
+    """Joint acceleration (n,), rad/s^2, from torque tau (n,), N m (Cholesky solve with M)."""
+    _check_arm(arm, "forward_dynamics")
+    q = _as_vector("q", "forward_dynamics", q, arm.n)
+    qd = _as_vector("qd", "forward_dynamics", qd, arm.n)
+    tau = _as_vector("tau", "forward_dynamics", tau, arm.n)
+    dM, (_, M, G) = _mass_jacobian(arm, q)
+    bias = _christoffel(dM, qd) @ qd + G + _friction(arm, qd)
+    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), tau - bias)
+
+
+class ArmTerms(NamedTuple):
+    """Everything one control/physics step needs at a configuration q, from one kinematic pass.
+
+    Attributes:
+        frames: (n+1, 4, 4) link frames in the base frame (frames[-1] is the end-effector pose).
+        jacobian: (6, n) end-effector geometric Jacobian, base frame.
+        mass: (n, n) mass matrix, kg m^2.
+        dmass: (n, n, n) dM_ij/dq_k, kg m^2/rad.
+        gravity: (n,) gravity-holding torque, N m.
+    """
+
+    frames: jax.Array
+    jacobian: jax.Array
+    mass: jax.Array
+    dmass: jax.Array
+    gravity: jax.Array
+
+    @property
+    def pose(self) -> jax.Array:
+        """(4, 4) end-effector pose in the base frame."""
+        return self.frames[-1]
+
+    def coriolis(self, qd) -> jax.Array:
+        """C(q, qd) (n, n), Christoffel form."""
+        return _christoffel(self.dmass, qd)
+
+
+def arm_terms(arm: Arm, q) -> ArmTerms:
+    """Pose, Jacobian, M, dM/dq and G at q (n,) from one fused forward-kinematics pass.
+
+    The hot path of the simulator: the bias torque is ``terms.coriolis(qd) @ qd + terms.gravity``
+    and ``C(q, qd) v`` for any v costs one contraction, without recomputing kinematics.
+    """
+    _check_arm(arm, "arm_terms")
+    q = _as_vector("q", "arm_terms", q, arm.n)
+    dM, (frames, M, G) = _mass_jacobian(arm, q)
+    return ArmTerms(frames=frames, jacobian=_ee_jacobian(frames), mass=M, dmass=dM, gravity=G)

@@ -1,0 +1,285 @@
+"""Scenarios: everything a rollout needs, as one immutable pytree, and the paper's four set-ups.
+
+``paper_scenario(name)`` returns one of :data:`PAPER_SCENARIOS`; override any field with
+``scenario.replace(vibration__amplitude=5.0, ball__mass=2.0)`` (``__`` walks into nested
+fields) or ``paper_scenario(name, **same_overrides)``. ``validate(scenario)`` checks every value
+in plain Python before anything is traced, and works on batched leaves too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import adaptation, control, trajectory
+from .control import Controller
+from .disturbance import Push, Vibration
+from .payload import Ball
+from .puma560 import QN, puma560
+from .robot import Arm
+from .trajectory import MinimumJerk
+
+__all__ = [
+    "Limits",
+    "Scenario",
+    "PAPER_SCENARIOS",
+    "paper_scenario",
+    "validate",
+    "get_path",
+    "set_path",
+]
+
+#: the paper's studies: Sec. IV (internal vibration) and Sec. V (plus the external push).
+PAPER_SCENARIOS = ("no_adaptation", "task_space", "task_space_external", "hybrid_external")
+
+#: physics steps per period of the fastest disturbance that count as "resolved".
+MIN_SAMPLES_PER_PERIOD = 10
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Bounds past which a run is declared unstable (checked every control step).
+
+    Attributes:
+        max_joint_speed: () largest |qd| of any joint, rad/s.
+        max_position_error: () largest hand position error ||x - x*||, m.
+    """
+
+    max_joint_speed: jax.Array = 20.0
+    max_position_error: jax.Array = 0.5
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """Two identical arms carrying one ball: parameters of one rollout (SI units).
+
+    Attributes:
+        arm: the arm model, shared by both arms.
+        q0: (2, n) initial joint angles of the left and right arm, rad.
+        left_base: (3,) world position of the left arm's base, m (bases are not rotated).
+        hand_distance: () p*, the desired and initial distance between the hands, m; the right
+            base sits at ``left_base + p* e_y``, so twin arms at one pose hold the ball, eq. (13).
+        ball: the object, eqs. (1)-(5).
+        trajectory: the leading hand's minimum-jerk path, eq. (7).
+        vibration: internal vibration, eqs. (24)-(25).
+        push: external push, eqs. (29)-(31).
+        controller: gains of eqs. (14)-(35).
+        limits: instability bounds.
+        control_dt: () control period, s (zero-order hold between control steps).
+        n_steps: static number of control steps of the rollout.
+        substeps: static physics steps per control period.
+    """
+
+    arm: Arm = dataclasses.field(default_factory=puma560)
+    q0: jax.Array = dataclasses.field(default_factory=lambda: jnp.array([QN, QN]))
+    left_base: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(3))
+    hand_distance: jax.Array = 0.48
+    ball: Ball = dataclasses.field(default_factory=Ball)
+    trajectory: MinimumJerk = dataclasses.field(default_factory=MinimumJerk)
+    vibration: Vibration = dataclasses.field(default_factory=Vibration)
+    push: Push = dataclasses.field(default_factory=Push)
+    controller: Controller = dataclasses.field(default_factory=Controller)
+    limits: Limits = dataclasses.field(default_factory=Limits)
+    control_dt: jax.Array = 1e-3
+    n_steps: int = dataclasses.field(default=4800, metadata=dict(static=True))
+    substeps: int = dataclasses.field(default=1, metadata=dict(static=True))
+
+    @property
+    def physics_dt(self):
+        """Physics step, s."""
+        return self.control_dt / self.substeps
+
+    @property
+    def horizon(self) -> float:
+        """Simulated time, s."""
+        return float(np.max(np.asarray(self.control_dt))) * self.n_steps
+
+    def replace(self, **changes) -> Scenario:
+        """Copy with fields replaced; ``a__b=v`` sets nested field ``a.b`` (e.g.
+        ``vibration__frequency=100.0``). Changing ``trajectory__duration`` or ``control_dt``
+        resets ``n_steps`` to one period unless ``n_steps`` is given too."""
+        out = self
+        for key, value in changes.items():
+            out = set_path(out, key.replace("__", "."), value)
+        timing = any(k in ("control_dt", "trajectory__duration", "trajectory") for k in changes)
+        if timing and "n_steps" not in changes:
+            out = dataclasses.replace(out, n_steps=_steps_for(out))
+        return out
+
+
+def _steps_for(sc: Scenario) -> int:
+    return int(round(float(np.max(np.asarray(sc.trajectory.duration))) /
+                     float(np.min(np.asarray(sc.control_dt)))))
+
+
+def get_path(tree, path: str):
+    """Value of the nested field ``path`` ('a.b.c') of a dataclass pytree."""
+    for part in path.split("."):
+        if not hasattr(tree, part):
+            raise AttributeError(f"no field {part!r} in {type(tree).__name__} (path {path!r})")
+        tree = getattr(tree, part)
+    return tree
+
+
+def set_path(tree, path: str, value):
+    """Copy of ``tree`` with the nested field ``path`` ('a.b.c') replaced by ``value``."""
+    head, _, rest = path.partition(".")
+    if not dataclasses.is_dataclass(tree) or head not in {f.name for f in dataclasses.fields(tree)}:
+        raise AttributeError(f"no field {head!r} in {type(tree).__name__} (path {path!r})")
+    if rest:
+        value = set_path(getattr(tree, head), rest, value)
+    elif not isinstance(value, (str, int)) or isinstance(value, bool):
+        value = jnp.asarray(value) if not dataclasses.is_dataclass(value) else value
+    return dataclasses.replace(tree, **{head: value})
+
+
+def paper_scenario(name: str, **overrides) -> Scenario:
+    """One of the paper's four studies on the built-in defaults, with optional overrides.
+
+    * ``no_adaptation``: Sec. IV, basic controller (14) only; A_int = 10 N, f_int = 50 Hz.
+    * ``task_space``: Sec. IV, eq. (26) with the task-space law (20), gains (27)-(28).
+    * ``task_space_external``: Sec. V, eq. (26) plus the push A_ext = 50 N, f_ext = 1 Hz.
+    * ``hybrid_external``: Sec. V, eq. (34): task space plus proximal joint law (32), (35).
+
+    ``law_form='continuous'`` among the overrides picks the rate form of the law for both laws.
+    """
+    if name not in PAPER_SCENARIOS:
+        raise ValueError(f"paper_scenario: name must be one of {PAPER_SCENARIOS}, got {name!r}")
+    form = overrides.pop("law_form", "per_step")
+    if form not in adaptation.FORMS:
+        raise ValueError(f"paper_scenario: law_form must be one of {adaptation.FORMS}, got {form!r}")
+    ctrl = Controller(task=control.paper_task_law(form), joint=control.paper_joint_law(form))
+    if name == "no_adaptation":
+        ctrl = ctrl.without_task().without_joint()
+    elif name in ("task_space", "task_space_external"):
+        ctrl = ctrl.without_joint()
+    push = Push(amplitude=50.0, frequency=1.0) if name.endswith("_external") else Push()
+    sc = Scenario(controller=ctrl, push=push, vibration=Vibration(10.0, 50.0))
+    sc = sc.replace(**overrides) if overrides else sc
+    validate(sc)
+    return sc
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _values(x):
+    return np.asarray(x, dtype=float)
+
+
+def _require(name, x, ok, allowed):
+    x = _values(x)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be finite, got {x}")
+    if not np.all(ok(x)):
+        bad = x[~ok(x)] if x.ndim else x
+        raise ValueError(f"{name} = {np.ravel(bad)[0]:g} is out of range: allowed {allowed}")
+
+
+def _require_shape(name, x, shape):
+    s = np.shape(x)
+    if s[len(s) - len(shape):] != shape or len(s) < len(shape):
+        raise ValueError(f"{name} must have shape {shape} (after any batch axes), got {s}")
+
+
+def _validate_arm(arm: Arm):
+    n = arm.d.shape[-1]
+    for name, shape in [("d", (n,)), ("a", (n,)), ("alpha", (n,)), ("mass", (n,)),
+                        ("com", (n, 3)), ("inertia", (n, 3, 3)), ("gravity", (3,))]:
+        _require_shape(f"Scenario.arm.{name}", getattr(arm, name), shape)
+    _require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
+    _require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
+    eig = np.linalg.eigvalsh(_values(arm.inertia))
+    if np.any(eig < -1e-12):
+        link = int(np.argwhere(eig < -1e-12)[0][-2]) + 1
+        raise ValueError(
+            f"Scenario.arm.inertia of link {link} must be positive semi-definite, "
+            f"got an eigenvalue {eig.min():g} kg m^2"
+        )
+
+
+def _validate_law(prefix, law: adaptation.AdaptiveLaw, n):
+    if law.form not in adaptation.FORMS:
+        raise ValueError(f"{prefix}.form must be one of {adaptation.FORMS}, got {law.form!r}")
+    size = 6 if prefix.endswith("task") else n
+    for f in ("q_force", "q_stiffness", "q_damping", "mask"):
+        _require_shape(f"{prefix}.{f}", getattr(law, f), (size,))
+        _require(f"{prefix}.{f}", getattr(law, f), lambda v: v >= 0, "[0, inf) per entry")
+    _require(f"{prefix}.a", law.a, lambda v: v >= 0, "[0, inf)")
+    _require(f"{prefix}.b", law.b, lambda v: v >= 0, "[0, inf)")
+
+
+def validate(sc: Scenario) -> Scenario:
+    """Check every value of a scenario; raise ``ValueError`` naming field, value and range.
+
+    Works on concrete (possibly batched) leaves; returns the scenario for chaining.
+    """
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"expected a jaxbiman Scenario, got {type(sc).__name__}")
+    _validate_arm(sc.arm)
+    n = sc.arm.d.shape[-1]
+    _require_shape("Scenario.q0", sc.q0, (2, n))
+    _require("Scenario.q0", sc.q0, lambda q: np.abs(q) < 4 * np.pi, "(-4 pi, 4 pi) rad")
+    _require_shape("Scenario.left_base", sc.left_base, (3,))
+    _require("Scenario.left_base", sc.left_base, lambda v: np.abs(v) < 1e3, "(-1e3, 1e3) m")
+    b = sc.ball
+    _require("Scenario.ball.mass", b.mass, lambda v: v > 0, "(0, inf) kg")
+    _require("Scenario.ball.stiffness", b.stiffness, lambda v: v >= 0, "[0, inf) N/m")
+    _require("Scenario.ball.damping", b.damping, lambda v: v >= 0, "[0, inf) N s/m")
+    _require("Scenario.ball.natural_length", b.natural_length, lambda v: v > 0, "(0, inf) m")
+    _require("Scenario.ball.radius", b.radius, lambda v: v > 0, "(0, inf) m")
+    two_r = 2 * _values(b.radius)
+    p = _values(sc.hand_distance)
+    if np.any(p <= 0) or np.any(p >= two_r):
+        raise ValueError(
+            f"Scenario.hand_distance = {np.ravel(p)[0]:g} m is out of range: allowed (0, 2r) = "
+            f"(0, {np.ravel(two_r)[0]:g}) m, or the ball is dropped at once"
+        )
+    tr = sc.trajectory
+    if tr.profile not in trajectory.PROFILES:
+        raise ValueError(f"Scenario.trajectory.profile must be one of {trajectory.PROFILES}, "
+                         f"got {tr.profile!r}")
+    _require("Scenario.trajectory.duration", tr.duration, lambda v: v > 0, "(0, inf) s")
+    _require_shape("Scenario.trajectory.displacement", tr.displacement, (3,))
+    _require("Scenario.control_dt", sc.control_dt, lambda v: (v > 0) & (v <= 0.05), "(0, 0.05] s")
+    if not isinstance(sc.n_steps, int) or sc.n_steps < 1:
+        raise ValueError(f"Scenario.n_steps = {sc.n_steps!r} is out of range: allowed int >= 1")
+    if not isinstance(sc.substeps, int) or sc.substeps < 1:
+        raise ValueError(f"Scenario.substeps = {sc.substeps!r} is out of range: allowed int >= 1")
+    h = _values(sc.control_dt) / sc.substeps
+    fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
+    for name, dist in (("vibration", sc.vibration), ("push", sc.push)):
+        _require(f"Scenario.{name}.amplitude", dist.amplitude, lambda v: v >= 0, "[0, inf) N")
+        f = _values(dist.frequency)
+        _require(f"Scenario.{name}.frequency", f, lambda v: v >= 0, "[0, inf) Hz")
+        if np.any(f > fmax):
+            need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
+            raise ValueError(
+                f"Scenario.{name}.frequency = {np.max(f):g} Hz cannot be resolved by the physics "
+                f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
+                f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
+            )
+    _require_shape("Scenario.push.direction", sc.push.direction, (6,))
+    _require_shape("Scenario.push.joint_mask", sc.push.joint_mask, (n,))
+    if sc.push.point not in ("end_effector", "elbow"):
+        raise ValueError(f"Scenario.push.point must be 'end_effector' or 'elbow', "
+                         f"got {sc.push.point!r}")
+    c = sc.controller
+    _require("Scenario.controller.kappa", c.kappa, lambda v: v > 0, "(0, inf) 1/s")
+    _require_shape("Scenario.controller.margin", c.margin, (n,))
+    _require("Scenario.controller.margin", c.margin, lambda v: v >= 0, "[0, inf) per entry")
+    if c.margin_space not in control.MARGIN_SPACES:
+        raise ValueError(f"Scenario.controller.margin_space must be one of "
+                         f"{control.MARGIN_SPACES}, got {c.margin_space!r}")
+    _validate_law("Scenario.controller.task", c.task, n)
+    _validate_law("Scenario.controller.joint", c.joint, n)
+    _require("Scenario.limits.max_joint_speed", sc.limits.max_joint_speed, lambda v: v > 0,
+             "(0, inf) rad/s")
+    _require("Scenario.limits.max_position_error", sc.limits.max_position_error, lambda v: v > 0,
+             "(0, inf) m")
+    return sc

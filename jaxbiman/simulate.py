@@ -1,0 +1,300 @@
+"""The engine: state, one control step for both arms and the ball, and the ``lax.scan`` rollout.
+
+Timing: the controller runs every ``control_dt`` and its torque is held (zero-order hold) over
+``substeps`` physics steps of semi-implicit Euler. The kinematics and dynamics at the state
+reached by the last physics step are carried to the next control step, so each physics step
+costs exactly one fused kinematics pass (:func:`jaxbiman.robot.arm_terms`) per arm.
+
+Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
+*unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
+the scan with their time; afterwards the state is frozen, so the scan keeps its length and
+gradients stay finite.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import control, metrics, robot, trajectory
+from ._tree import is_concrete
+from .disturbance import external_torque, internal_forces
+from .payload import BallState, hand_forces
+from .scenarios import Scenario, validate
+
+__all__ = ["SimState", "Log", "FAILURE_NAMES", "initial_state", "rollout", "evaluate"]
+
+#: failure codes in logs and summaries.
+FAILURE_NAMES = {0: None, 1: "dropped", 2: "unstable"}
+_DROPPED, _UNSTABLE = 1, 2
+
+_AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
+
+
+class SimState(NamedTuple):
+    """State of both arms (leading axis 2: left, right), the ball and the adapted terms."""
+
+    q: jax.Array  # (2, n) rad
+    qd: jax.Array  # (2, n) rad/s
+    ball: BallState
+    control: control.ControllerState  # leaves with leading axis 2
+    terms: robot.ArmTerms  # kinematics/dynamics at q, leading axis 2
+    alive: jax.Array  # () bool
+    failure: jax.Array  # () int32, see FAILURE_NAMES
+    failure_time: jax.Array  # () s, nan while alive
+
+
+class Log(NamedTuple):
+    """Time series of a rollout, one row per control step (leading axis N; arms axis 2).
+
+    Task-space quantities are in the world frame. After a failure, rows repeat the frozen state
+    and ``alive`` is False.
+    """
+
+    t: jax.Array  # (N,) s
+    dt: jax.Array  # (N,) control period, s
+    q: jax.Array  # (N, 2, n) rad
+    q_ref: jax.Array  # (N, 2, n) rad
+    qd: jax.Array  # (N, 2, n) rad/s
+    qd_ref: jax.Array  # (N, 2, n) rad/s
+    x: jax.Array  # (N, 2, 3) hand position, m
+    x_ref: jax.Array  # (N, 2, 3) m
+    xd: jax.Array  # (N, 2, 6) hand twist [m/s; rad/s]
+    xd_ref: jax.Array  # (N, 2, 6)
+    e_x: jax.Array  # (N, 2, 6) task error [m; rad]
+    eps_x: jax.Array  # (N, 2, 6) task sliding error
+    eps: jax.Array  # (N, 2, n) joint sliding error, rad/s
+    force: jax.Array  # (N, 2, 6) adapted feedforward F_x, N / N m
+    stiffness_diag: jax.Array  # (N, 2, 6) diag K_x
+    damping_diag: jax.Array  # (N, 2, 6) diag D_x
+    joint_force: jax.Array  # (N, 2, n) adapted joint feedforward tau_sh, N m
+    joint_stiffness_diag: jax.Array  # (N, 2, n) diag K_sh
+    joint_damping_diag: jax.Array  # (N, 2, n) diag D_sh
+    tau: jax.Array  # (N, 2, n) control torque tau_u, N m
+    tau_basic: jax.Array  # (N, 2, n) eq. (14)
+    tau_task: jax.Array  # (N, 2, n) eq. (22)
+    tau_joint: jax.Array  # (N, 2, n) eq. (15)/(33)
+    hand_force: jax.Array  # (N, 2, 3) force of the ball (springs + vibration) on each hand, N
+    hand_distance: jax.Array  # (N,) m
+    ball_position: jax.Array  # (N, 3) m
+    alive: jax.Array  # (N,) bool, state at t was live
+    failure: jax.Array  # (N,) int32, failure code after the step
+
+
+class _Setup(NamedTuple):
+    bases: jax.Array  # (2, 3)
+    x0: jax.Array  # (2, 3) hand start positions, world
+    R0: jax.Array  # (2, 3, 3) hand start orientations
+    axis: jax.Array  # (3,)
+
+
+def _setup(sc: Scenario) -> _Setup:
+    dtype = jnp.result_type(sc.q0)
+    axis = jnp.asarray(_AXIS, dtype)
+    bases = jnp.stack([sc.left_base, sc.left_base + sc.hand_distance * axis]).astype(dtype)
+    poses = jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, sc.q0)
+    return _Setup(bases, bases + poses[:, :3, 3], poses[:, :3, :3], axis)
+
+
+def initial_state(sc: Scenario) -> SimState:
+    """Arms at rest at q0, the ball at rest midway between the hands, adapted terms zero."""
+    dtype = jnp.result_type(sc.q0)
+    su = _setup(sc)
+    n = sc.arm.n
+    ctrl0 = control.init(n, dtype)
+    ctrl0 = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), ctrl0)
+    terms = jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, sc.q0)
+    ball = BallState(0.5 * (su.x0[0] + su.x0[1]), jnp.zeros(3, dtype))
+    return SimState(
+        q=jnp.asarray(sc.q0, dtype),
+        qd=jnp.zeros_like(sc.q0, dtype),
+        ball=ball,
+        control=ctrl0,
+        terms=terms,
+        alive=jnp.array(True),
+        failure=jnp.array(0, jnp.int32),
+        failure_time=jnp.array(jnp.nan, dtype),
+    )
+
+
+def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h):
+    """One semi-implicit Euler step of both arms and the ball under held torques tau_u."""
+    J = terms.jacobian  # (2, 6, n), world = base orientation
+    x = su.bases + terms.frames[:, -1, :3, 3]
+    v = jnp.einsum("aij,aj->ai", J[:, :3, :], qd)
+    f_left, f_right, ball_acc = hand_forces(sc.ball, ball, x[0], x[1], v[0], v[1], su.axis)
+    vib_left, vib_right = internal_forces(sc.vibration, t, su.axis)  # eqs. (24)-(25)
+    f_hand = jnp.stack([f_left + vib_left, f_right + vib_right])
+    tau_hand = jnp.einsum("aij,ai->aj", J[:, :3, :], f_hand)  # J^T F, f in eq. (6)
+    if sc.push.point == "elbow":
+        j_push = jax.vmap(lambda fr: robot.point_jacobian(fr, fr[2, :3, 3], 2))(terms.frames)
+    else:
+        j_push = J
+    tau_ext = jax.vmap(external_torque, in_axes=(None, None, 0))(sc.push, t, j_push)  # eq. (30)
+    coriolis = jax.vmap(lambda dm, w: robot._christoffel(dm, w) @ w)(terms.dmass, qd)
+    friction = jax.vmap(robot.friction_torque, in_axes=(None, 0))(sc.arm, qd)
+    rhs = tau_u + tau_hand + tau_ext - coriolis - terms.gravity - friction  # eq. (6)
+    qdd = jax.vmap(lambda M, r: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), r))(
+        terms.mass, rhs
+    )
+    qd_new = qd + h * qdd
+    q_new = q + h * qd_new
+    bv = ball.velocity + h * ball_acc
+    ball_new = BallState(ball.position + h * bv, bv)
+    terms_new = jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, q_new)
+    return q_new, qd_new, ball_new, terms_new, f_hand
+
+
+def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
+    """One control period: errors, adaptation, torques, physics, failure checks, log row."""
+    k, ref = xs
+    dt = sc.control_dt
+    t = k * dt
+    terms = state.terms
+    # task reference, eqs. (9), (13): every hand follows its start pose plus the same path
+    x_ref, v_ref, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(
+        sc.trajectory, su.x0, t
+    )
+    xd_ref = jnp.concatenate([v_ref, jnp.zeros_like(v_ref)], axis=-1)
+    x = su.bases + terms.frames[:, -1, :3, 3]
+    R = terms.frames[:, -1, :3, :3]
+    xd = jnp.einsum("aij,aj->ai", terms.jacobian, state.qd)
+    err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
+        sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, su.R0, xd_ref
+    )
+    coriolis = jax.vmap(robot.ArmTerms.coriolis)(terms, state.qd)
+    ctrl_new, torques = jax.vmap(control.step, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, None))(
+        sc.controller, state.control, err, terms.mass, coriolis, terms.gravity, terms.jacobian,
+        ref.qd, ref.qdd, dt
+    )
+
+    h = dt / sc.substeps
+
+    def sub(carry, j):
+        q, qd, ball, tm = carry
+        *new, f_hand = _physics_step(sc, su, q, qd, ball, tm, torques.total, t + j * h, h)
+        return tuple(new), f_hand
+
+    carry = (state.q, state.qd, state.ball, terms)
+    if sc.substeps == 1:
+        (q_new, qd_new, ball_new, terms_new), f_hand_now = sub(carry, 0)
+    else:
+        steps = jnp.arange(sc.substeps, dtype=state.q.dtype)
+        (q_new, qd_new, ball_new, terms_new), f_hands = jax.lax.scan(sub, carry, steps)
+        f_hand_now = f_hands[0]
+
+    # failure detection (after the physics of this period)
+    x_new = su.bases + terms_new.frames[:, -1, :3, 3]
+    distance_new = jnp.linalg.norm(x_new[1] - x_new[0])
+    finite = jnp.all(jnp.isfinite(q_new)) & jnp.all(jnp.isfinite(qd_new))
+    finite &= jnp.all(jnp.isfinite(ball_new.position)) & jnp.all(jnp.isfinite(ball_new.velocity))
+    pos_err = jnp.linalg.norm(err.e_x[:, :3], axis=-1)
+    unstable = (~finite) | (jnp.max(jnp.abs(qd_new)) > sc.limits.max_joint_speed)
+    unstable |= jnp.max(pos_err) > sc.limits.max_position_error
+    dropped = distance_new >= 2 * sc.ball.radius
+    failed_now = state.alive & (unstable | dropped)
+    code = jnp.where(unstable, _UNSTABLE, _DROPPED).astype(jnp.int32)
+    accept = state.alive & finite
+
+    candidate = (q_new, qd_new, ball_new, ctrl_new, terms_new)
+    old = (state.q, state.qd, state.ball, state.control, state.terms)
+    kept = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), candidate, old)
+    new_state = SimState(
+        *kept,
+        alive=state.alive & ~(unstable | dropped),
+        failure=jnp.where(failed_now, code, state.failure),
+        failure_time=jnp.where(failed_now, t + dt, state.failure_time),
+    )
+
+    diag = lambda m: jnp.diagonal(m, axis1=-2, axis2=-1)
+    row = Log(
+        t=t,
+        dt=jnp.asarray(dt, state.q.dtype),
+        q=state.q,
+        q_ref=ref.q,
+        qd=state.qd,
+        qd_ref=ref.qd,
+        x=x,
+        x_ref=x_ref,
+        xd=xd,
+        xd_ref=xd_ref,
+        e_x=err.e_x,
+        eps_x=err.eps_x,
+        eps=err.eps,
+        force=ctrl_new.task.force,
+        stiffness_diag=diag(ctrl_new.task.stiffness),
+        damping_diag=diag(ctrl_new.task.damping),
+        joint_force=ctrl_new.joint.force,
+        joint_stiffness_diag=diag(ctrl_new.joint.stiffness),
+        joint_damping_diag=diag(ctrl_new.joint.damping),
+        tau=torques.total,
+        tau_basic=torques.basic,
+        tau_task=torques.task,
+        tau_joint=torques.joint,
+        hand_force=f_hand_now,
+        hand_distance=jnp.linalg.norm(x[1] - x[0]),
+        ball_position=state.ball.position,
+        alive=state.alive,
+        failure=new_state.failure,
+    )
+    return new_state, row
+
+
+def _scan_inputs(sc: Scenario):
+    dtype = jnp.result_type(sc.q0)
+    eye = jnp.eye(3, dtype=dtype)
+    ref = jax.vmap(trajectory.joint_reference, in_axes=(None, None, 0, None, None, None))(
+        sc.arm, eye, sc.q0, sc.trajectory, sc.control_dt, sc.n_steps
+    )
+    ref = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), ref)  # (N, 2, n)
+    return jnp.arange(sc.n_steps, dtype=dtype), ref
+
+
+def _rollout(sc: Scenario):
+    su = _setup(sc)
+    final, log = jax.lax.scan(lambda s, xs: _control_step(sc, su, s, xs), initial_state(sc),
+                              _scan_inputs(sc))
+    return final, log
+
+
+def _evaluate(sc: Scenario):
+    su = _setup(sc)
+
+    def body(carry, xs):
+        state, acc = carry
+        state, row = _control_step(sc, su, state, xs)
+        return (state, metrics.update(acc, row)), None
+
+    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
+    (_, acc), _ = jax.lax.scan(body, (initial_state(sc), acc0), _scan_inputs(sc))
+    return metrics.finalize(acc)
+
+
+_rollout_jit = jax.jit(_rollout)
+_evaluate_jit = jax.jit(_evaluate)
+
+
+def rollout(scenario: Scenario, *, return_state: bool = False):
+    """Simulate a scenario; returns the :class:`Log` (and the final :class:`SimState`).
+
+    Validates the scenario first when its values are concrete (a ``ValueError`` names the
+    field); compiled once per static structure. ``jax.vmap(rollout)`` batches it.
+    """
+    if is_concrete(scenario):
+        validate(scenario)
+    final, log = _rollout_jit(scenario)
+    return (log, final) if return_state else log
+
+
+def evaluate(scenario: Scenario) -> metrics.Summary:
+    """Simulate a scenario and return only its :class:`~jaxbiman.metrics.Summary`.
+
+    Same numbers as ``summarise(rollout(scenario))`` but keeps no time series, so memory does not
+    grow with the horizon: the function to ``vmap`` over thousands of conditions or to
+    differentiate.
+    """
+    if is_concrete(scenario):
+        validate(scenario)
+    return _evaluate_jit(scenario)
