@@ -1,0 +1,142 @@
+"""The paper's two studies (Secs. IV and V) on the built-in defaults: figures, tables, JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from . import metrics, plots
+from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario
+from .simulate import rollout
+
+__all__ = ["scenario_config", "claims", "run_reproduction", "format_table"]
+
+
+def scenario_config(sc) -> dict:
+    """Every parameter of a scenario as nested plain Python (static fields included)."""
+    if dataclasses.is_dataclass(sc):
+        return {f.name: scenario_config(getattr(sc, f.name)) for f in dataclasses.fields(sc)}
+    if isinstance(sc, (str, int, bool)) or sc is None:
+        return sc
+    value = np.asarray(sc)
+    return value.tolist()
+
+
+def _ratio(a, b):
+    return float(a) / float(b) if float(b) != 0 else float("inf")
+
+
+def claims(s: dict) -> list[dict]:
+    """The paper's claims (i)-(iv) against the measured summaries (``to_json`` dicts)."""
+    na, ts, te, hy = (s[k] for k in PAPER_SCENARIOS)
+    rms = lambda d: float(np.mean(d["rms_tracking_error"]))
+    xyz = lambda d, key: float(np.mean(np.asarray(d[key])[:, :3]))
+    k_peak = _ratio(xyz(te, "peak_stiffness_diag"), xyz(hy, "peak_stiffness_diag"))
+    d_peak = _ratio(xyz(te, "peak_damping_diag"), xyz(hy, "peak_damping_diag"))
+    k_mean = _ratio(xyz(te, "mean_abs_stiffness_diag"), xyz(hy, "mean_abs_stiffness_diag"))
+    d_mean = _ratio(xyz(te, "mean_abs_damping_diag"), xyz(hy, "mean_abs_damping_diag"))
+    eff = _ratio(np.sum(te["effort"]), np.sum(hy["effort"]))
+    adapt = _ratio(np.sum(te["adaptive_effort"]), np.sum(hy["adaptive_effort"]))
+    fail = na["failure"] or "none"
+    when = f" at {na['failure_time_s']:.3f} s" if na["failure_time_s"] is not None else ""
+    return [
+        dict(claim="(i) without adaptation the task fails; task-space adaptation completes it "
+                   "with small tracking error (Fig. 4)",
+             measured=f"no adaptation: failure {fail}{when}; task space: "
+                      f"{'completed' if ts['completed'] else 'failed'}, "
+                      f"RMS ||eps_x|| {rms(ts):.3f}, RMS position error "
+                      f"{1e3 * float(np.mean(ts['rms_position_error_m'])):.1f} mm",
+             holds=(not na["completed"]) and ts["completed"]),
+        dict(claim="(ii) under the external push, hybrid control tracks better than task space "
+                   "alone (Fig. 7)",
+             measured=f"RMS ||eps_x|| task space {rms(te):.3f} vs hybrid {rms(hy):.3f} "
+                      f"(ratio {_ratio(rms(te), rms(hy)):.2f})",
+             holds=te["completed"] and hy["completed"] and rms(hy) < rms(te)),
+        dict(claim="(iii) hybrid adapted stiffness and damping are lower, 'by more than ten "
+                   "times' (Fig. 8)",
+             measured=f"task/hybrid ratio, x-y-z mean: peak K {k_peak:.1f}x, peak D "
+                      f"{d_peak:.1f}x, time-mean K {k_mean:.1f}x, time-mean D {d_mean:.1f}x",
+             holds=k_peak > 1 and d_peak > 1,
+             ten_times=min(k_peak, d_peak) > 10),
+        dict(claim="(iv) hybrid control needs less effort than task space alone (Figs. 8-9)",
+             measured=f"integral ||tau_u||^2 dt task/hybrid {eff:.2f}x; adaptive terms only "
+                      f"{adapt:.2f}x",
+             holds=eff > 1),
+    ]
+
+
+def format_table(summaries: dict) -> str:
+    """Markdown table of outcomes, one row per scenario."""
+    head = ("| scenario | completed | failure | RMS ‖ε_x‖ L / R | RMS pos. err. (mm) L / R | "
+            "peak K_x y L | peak D_x y L | effort L / R (N²m²s) | adaptive effort L / R |")
+    lines = [head, "|" + "---|" * 9]
+    for name, d in summaries.items():
+        fail = d["failure"] or "-"
+        if d["failure_time_s"] is not None:
+            fail += f" at {d['failure_time_s']:.3f} s"
+        r, p = d["rms_tracking_error"], np.asarray(d["rms_position_error_m"]) * 1e3
+        lines.append(
+            f"| {name} | {'yes' if d['completed'] else 'no'} | {fail} | {r[0]:.3f} / {r[1]:.3f} "
+            f"| {p[0]:.2f} / {p[1]:.2f} | {d['peak_stiffness_diag'][0][1]:.1f} | "
+            f"{d['peak_damping_diag'][0][1]:.2f} | {d['effort'][0]:.0f} / {d['effort'][1]:.0f} "
+            f"| {d['adaptive_effort'][0]:.0f} / {d['adaptive_effort'][1]:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form="per_step",
+                     figures: bool = True, **overrides) -> dict:
+    """Run the four paper scenarios, write figures, ``summary.json`` and ``summary.md`` to out.
+
+    Returns the JSON document as a dict. ``overrides`` go to :func:`paper_scenario`.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    logs, summaries, configs = {}, {}, {}
+    for i, name in enumerate(PAPER_SCENARIOS, 1):
+        sc: Scenario = paper_scenario(name, law_form=law_form, **overrides)
+        t0 = time.perf_counter()
+        log = jax.block_until_ready(rollout(sc))
+        elapsed = time.perf_counter() - t0
+        summaries[name] = metrics.to_json(metrics.summarise(log))
+        logs[name] = log
+        configs[name] = scenario_config(sc)
+        d = summaries[name]
+        status = "completed" if d["completed"] else f"{d['failure']} at {d['failure_time_s']:.3f} s"
+        progress(f"[{i}/{len(PAPER_SCENARIOS)}] {name:20s} {status:20s} "
+                 f"({sc.n_steps} steps in {elapsed:.2f} s incl. compile)")
+    doc = {"scenarios": summaries, "claims": claims(summaries), "config": configs}
+    (out / "summary.json").write_text(json.dumps(doc, indent=1))
+    table = format_table(summaries)
+    claim_lines = ["| claim | measured | holds |", "|---|---|---|"]
+    for c in doc["claims"]:
+        mark = "yes" if c["holds"] else "no"
+        if "ten_times" in c:
+            mark += "; more than 10x: " + ("yes" if c["ten_times"] else "no")
+        claim_lines.append(f"| {c['claim']} | {c['measured']} | {mark} |")
+    md = ("# jaxbiman reproduction\n\n## Outcomes\n\n" + table + "\n\n## The paper's claims\n\n"
+          + "\n".join(claim_lines) + "\n")
+    (out / "summary.md").write_text(md)
+    if figures:
+        progress("writing figures")
+        figs = {
+            "fig4_tracking.png": plots.fig_tracking(logs["no_adaptation"], logs["task_space"]),
+            "fig5_task_adaptation.png": plots.fig_task_adaptation(logs["task_space"]),
+            "fig7_tracking_error.png": plots.fig_tracking_norm(logs["task_space_external"],
+                                                               logs["hybrid_external"]),
+            "fig8_adaptation_compare.png": plots.fig_adaptation_compare(
+                logs["task_space_external"], logs["hybrid_external"]),
+            "fig9_joint_adaptation.png": plots.fig_joint_adaptation(logs["hybrid_external"]),
+        }
+        for fname, fig in figs.items():
+            fig.savefig(out / fname, dpi=110)
+            plots.plt.close(fig)
+    progress(table)
+    progress("\n".join(claim_lines))
+    progress(f"wrote {out}/summary.json, summary.md" + (" and figures" if figures else ""))
+    return doc
