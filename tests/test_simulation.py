@@ -1,0 +1,168 @@
+"""The engine: failure detection and freezing, validation, streaming metrics, substeps,
+float32 and gradients. Short horizons; compiled functions are shared through jax.jit caches."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbiman as jb
+from jaxbiman import metrics, simulate
+from jaxbiman._tree import cast_floating
+from jaxbiman.scenarios import paper_scenario
+
+SHORT = 300  # control steps (0.3 s)
+
+
+@pytest.fixture(scope="module")
+def short_logs():
+    """no_adaptation and task_space over 0.3 s: one compilation serves both."""
+    out = {}
+    for name in ("no_adaptation", "task_space"):
+        sc = paper_scenario(name, n_steps=SHORT)
+        out[name] = (sc, *simulate.rollout(sc, return_state=True))
+    return out
+
+
+def test_drop_is_detected_with_its_time_and_the_state_frozen(short_logs):
+    sc, log, final = short_logs["no_adaptation"]
+    s = metrics.to_json(metrics.summarise(log))
+    assert s["failure"] == "dropped" and not s["completed"]
+    d = np.asarray(log.hand_distance)
+    # independent reading of the log: the first step whose hand distance reaches 2r is logged
+    # one control step after the step that produced it
+    first = int(np.argmax(d >= 2 * float(sc.ball.radius)))
+    assert d[first - 1] < 0.5 <= d[first]
+    assert s["failure_time_s"] == pytest.approx(float(log.t[first]), abs=1e-9)
+    alive = np.asarray(log.alive)
+    assert alive[:first].all() and not alive[first + 1:].any()
+    # frozen: every row after the failure repeats the same state
+    q = np.asarray(log.q)
+    assert np.all(q[first + 1:] == q[first + 1])
+    assert int(final.failure) == 1 and not bool(final.alive)
+
+
+def test_task_space_adaptation_survives_the_same_start(short_logs):
+    _, log, final = short_logs["task_space"]
+    assert bool(final.alive) and np.asarray(log.alive).all()
+    assert float(np.max(np.asarray(log.hand_distance))) < 0.5
+
+
+def test_instability_is_detected_before_the_state_turns_non_finite():
+    sc = paper_scenario("task_space", n_steps=200, ball__stiffness=1e8, ball__mass=1e-3)
+    log, final = simulate.rollout(sc, return_state=True)
+    assert int(final.failure) == 2
+    assert np.all(np.isfinite(np.asarray(final.q)))
+    t_fail = float(final.failure_time)
+    assert 0 < t_fail < 0.2
+    assert np.all(np.isfinite(np.asarray(log.tau)))
+
+
+def test_bounds_trip_instability_at_the_first_step():
+    sc = paper_scenario("task_space", n_steps=SHORT, limits__max_joint_speed=1e-9)
+    s = metrics.to_json(simulate.evaluate(sc))
+    assert s["failure"] == "unstable"
+    assert s["failure_time_s"] == pytest.approx(1e-3)
+
+
+def test_evaluate_matches_summarise_of_rollout(short_logs):
+    for sc, log, _ in short_logs.values():
+        a = metrics.summarise(log)
+        b = simulate.evaluate(sc)
+        for key in a.keys():
+            np.testing.assert_allclose(np.asarray(a[key]), np.asarray(b[key]), rtol=1e-12,
+                                       atol=1e-14, err_msg=key)
+
+
+def test_physics_substeps_converge():
+    base = paper_scenario("task_space", n_steps=SHORT)
+    s1 = simulate.evaluate(base)
+    s4 = simulate.evaluate(dataclasses.replace(base, substeps=4))
+    rel = np.abs(np.asarray(s4.rms_position_error_m) / np.asarray(s1.rms_position_error_m) - 1)
+    assert np.all(rel < 0.05)
+
+
+def test_vmap_over_conditions_matches_single_runs():
+    base = paper_scenario("task_space", n_steps=100)
+    amps = jnp.array([0.0, 5.0, 10.0])
+    batched = base.replace(vibration__amplitude=amps)
+    axes = jax.tree_util.tree_map(lambda _: None, base)
+    axes = dataclasses.replace(axes, vibration=dataclasses.replace(axes.vibration, amplitude=0))
+    out = jax.vmap(simulate.evaluate, in_axes=(axes,))(batched)
+    for i, a in enumerate(np.asarray(amps)):
+        single = simulate.evaluate(base.replace(vibration__amplitude=float(a)))
+        np.testing.assert_allclose(out.rms_tracking_error[i], single.rms_tracking_error,
+                                   rtol=1e-10)
+
+
+def test_gradient_through_rollout_matches_finite_differences():
+    base = paper_scenario("hybrid_external", n_steps=150)
+
+    def loss(qk):
+        law = dataclasses.replace(base.controller.task, q_stiffness=qk)
+        sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller, task=law))
+        return jnp.sum(simulate.evaluate(sc).rms_tracking_error)
+
+    qk = jnp.asarray(base.controller.task.q_stiffness)
+    g = jax.grad(loss)(qk)
+    assert np.all(np.isfinite(np.asarray(g)))
+    for i in (0, 1, 3):
+        h = 1e-3 * float(qk[i])
+        e = jnp.zeros(6).at[i].set(h)
+        fd = (loss(qk + e) - loss(qk - e)) / (2 * h)
+        assert float(g[i]) == pytest.approx(float(fd), rel=1e-4, abs=1e-12)
+
+
+def test_float32_agrees_with_float64_on_the_paper_scenario():
+    """Full 4.8 s hybrid scenario; float32 is the accelerator path."""
+    sc64 = paper_scenario("hybrid_external")
+    sc32 = cast_floating(sc64, jnp.float32)
+    s64, s32 = simulate.evaluate(sc64), simulate.evaluate(sc32)
+    assert s32.rms_tracking_error.dtype == jnp.float32
+    assert bool(s32.completed) and bool(s64.completed)
+    for key in ("rms_tracking_error", "rms_position_error_m", "effort"):
+        np.testing.assert_allclose(np.asarray(s32[key]), np.asarray(s64[key]), rtol=2e-3,
+                                   err_msg=key)
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    "overrides,field",
+    [
+        (dict(ball__mass=-1.0), "ball.mass"),
+        (dict(trajectory__duration=-4.8), "trajectory.duration"),
+        (dict(control_dt=-1e-3), "control_dt"),
+        (dict(hand_distance=0.5), "hand_distance"),
+        (dict(hand_distance=0.6), "hand_distance"),
+        (dict(vibration__frequency=1000.0), "vibration.frequency"),
+        (dict(controller__task__q_stiffness=jnp.ones(5)), "controller.task.q_stiffness"),
+        (dict(controller__margin=jnp.ones((6, 2))), "controller.margin"),
+        (dict(q0=jnp.zeros((2, 5))), "q0"),
+        (dict(ball__radius=float("nan")), "ball.radius"),
+    ],
+)
+def test_invalid_scenarios_fail_before_compilation_naming_the_field(overrides, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        paper_scenario("task_space", **overrides)
+
+
+def test_error_message_states_value_and_range():
+    with pytest.raises(ValueError) as info:
+        paper_scenario("task_space", vibration__frequency=1000.0)
+    msg = str(info.value)
+    assert "1000" in msg and "substeps >= 10" in msg
+    ok = paper_scenario("task_space", vibration__frequency=1000.0, substeps=10)
+    assert ok.substeps == 10
+    with pytest.raises(ValueError, match=r"hand_distance = 0\.5 .*\(0, 0\.5\)"):
+        paper_scenario("task_space", hand_distance=0.5)
+
+
+def test_rollout_validates_a_replaced_scenario():
+    sc = dataclasses.replace(paper_scenario("task_space", n_steps=10),
+                             ball=jb.payload.Ball(mass=0.0))
+    with pytest.raises(ValueError, match="ball.mass"):
+        simulate.rollout(sc)
