@@ -1,4 +1,4 @@
-"""Command line: ``jaxbiman {info,reproduce,bench}``. Parses arguments and calls the layers below."""
+"""Command line: ``jaxbiman {info,reproduce,bench}``; parses arguments, calls the layers below."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ def _info(args) -> int:
     print("  joint   d (m)     a (m)   alpha (rad)  mass (kg)  Jm G^2 (kg m^2)")
     for i in range(arm.n):
         print(f"  {i + 1:4d} {float(arm.d[i]):8.4f} {float(arm.a[i]):8.4f} "
-              f"{float(arm.alpha[i]):10.4f} {float(arm.mass[i]):9.2f} {float(arm.armature[i]):12.4f}")
+              f"{float(arm.alpha[i]):10.4f} {float(arm.mass[i]):9.2f} "
+              f"{float(arm.armature[i]):12.4f}")
     print("fkine(qn) translation (m):", np.asarray(jb.fkine(arm, jb.QN))[:3, 3])
     print("gravity_torque(qn) (N m):", np.asarray(jb.gravity_torque(arm, jb.QN)))
     print("mass_matrix(qn) (kg m^2):\n", np.asarray(jb.mass_matrix(arm, jb.QN)))

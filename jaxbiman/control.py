@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import adaptation
+from . import adaptation, robot
 from .adaptation import AdaptiveLaw, AdaptiveState
 
 __all__ = [
@@ -29,7 +29,6 @@ __all__ = [
     "paper_task_law",
     "paper_joint_law",
     "init",
-    "orientation_error",
     "errors",
     "step",
 ]
@@ -129,16 +128,6 @@ def init(n: int, dtype=float) -> ControllerState:
     return ControllerState(adaptation.init(6, dtype), adaptation.init(n, dtype))
 
 
-def orientation_error(R, R_ref):
-    """Rotation error (3,) rad of R relative to R_ref (both (3, 3), world frame).
-
-    vee of the skew part of R R_ref^T: the rotation vector for small errors and consistent with
-    the geometric Jacobian's angular rows (PAPER_NOTES 8).
-    """
-    A = R @ R_ref.T
-    return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
-
-
 def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref) -> Errors:
     """Joint errors, eq. (16), and task errors, eq. (19).
 
@@ -146,18 +135,21 @@ def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref) -> Error
     """
     e = q - q_ref  # eq. (16)
     ed = qd - qd_ref
-    e_x = jnp.concatenate([x - x_ref, orientation_error(R, R_ref)])  # eq. (19)
+    # eq. (19); orientation as the rotation error, consistent with the geometric Jacobian
+    # (PAPER_NOTES 8) rather than roll-pitch-yaw differences
+    e_x = jnp.concatenate([x - x_ref, robot.rotation_error(R, R_ref)])
     ed_x = xd - xd_ref
     return Errors(e, ed, ed + kappa * e, e_x, ed_x, ed_x + kappa * e_x)
 
 
-def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis, gravity,
+def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_ref, gravity,
          jac_world, qd_ref, qdd_ref, dt):
     """Adapt, then compose the control torque of one arm.
 
     Args:
         ctrl: gains; state: adapted terms at t - dt; err: errors at t.
-        mass (n, n), coriolis (n, n) = C(q, qd), gravity (n,): dynamics at the measured q.
+        mass (n, n), coriolis_ref (n,) = C(q, qd) qd*, gravity (n,): dynamics at the measured
+            state.
         jac_world: (6, n) geometric Jacobian in the world frame.
         qd_ref, qdd_ref: (n,) joint reference rate and acceleration.
         dt: control period, s.
@@ -175,7 +167,7 @@ def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis, 
         raise ValueError(
             f"Controller.margin_space must be one of {MARGIN_SPACES}, got {ctrl.margin_space!r}"
         )
-    basic = mass @ qdd_ref + coriolis @ qd_ref + gravity - margin  # eq. (14)
+    basic = mass @ qdd_ref + coriolis_ref + gravity - margin  # eq. (14)
     tau_x = jac_world.T @ adaptation.feedback(task, err.e_x, err.ed_x)  # eqs. (21)-(22)
     tau_j = ctrl.joint.mask * adaptation.feedback(joint, err.e, err.ed)  # eqs. (15), (33)
     total = basic + tau_x + tau_j  # eq. (23) / (26) / (34)

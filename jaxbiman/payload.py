@@ -16,7 +16,6 @@ import dataclasses
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 
 __all__ = ["Ball", "BallState", "hand_forces"]
 

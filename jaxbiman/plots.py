@@ -31,7 +31,7 @@ def fig_tracking(log_a, log_b, titles=("without adaptation", "with adaptation"),
     """Fig. 4: hand position and velocity along ``axis`` (actual solid, desired dashed) and the
     input torque of the left arm, for two runs (rows)."""
     fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), constrained_layout=True)
-    for row, (log, title) in enumerate(zip((log_a, log_b), titles)):
+    for row, (log, title) in enumerate(zip((log_a, log_b), titles, strict=False)):
         s = _live(log)
         t = np.asarray(log.t)[s]
         for arm, ls_col in ((0, "tab:blue"), (1, "tab:red")):
@@ -70,7 +70,7 @@ def fig_task_adaptation(log, arm=0, comps=range(6), title="task-space adaptation
     s = _live(log)
     t = np.asarray(log.t)[s]
     for a, field, label in zip(ax, ("force", "stiffness_diag", "damping_diag"),
-                               ("F_x", "diag K_x", "diag D_x")):
+                               ("F_x", "diag K_x", "diag D_x"), strict=False):
         _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], comps)
         a.set_title(f"{title}: {label}")
     ax[0].legend(fontsize=8, ncol=2)
@@ -80,7 +80,7 @@ def fig_task_adaptation(log, arm=0, comps=range(6), title="task-space adaptation
 def fig_tracking_norm(log_a, log_b, titles=("task space", "hybrid")):
     """Fig. 7: ||eps_x|| of the left and right hands for two runs."""
     fig, ax = plt.subplots(2, 2, figsize=(11, 6), sharey=True, constrained_layout=True)
-    for row, (log, title) in enumerate(zip((log_a, log_b), titles)):
+    for row, (log, title) in enumerate(zip((log_a, log_b), titles, strict=False)):
         s = _live(log)
         t = np.asarray(log.t)[s]
         eps = np.linalg.norm(np.asarray(log.eps_x)[s], axis=-1)
@@ -96,11 +96,11 @@ def fig_tracking_norm(log_a, log_b, titles=("task space", "hybrid")):
 def fig_adaptation_compare(log_a, log_b, titles=("task space", "hybrid"), arm=0):
     """Fig. 8: F_x, diag K_x, diag D_x (x, y, z) of one arm for two runs (rows)."""
     fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), constrained_layout=True)
-    for row, (log, title) in enumerate(zip((log_a, log_b), titles)):
+    for row, (log, title) in enumerate(zip((log_a, log_b), titles, strict=False)):
         s = _live(log)
         t = np.asarray(log.t)[s]
         for a, field, label in zip(ax[row], ("force", "stiffness_diag", "damping_diag"),
-                                   ("F_x", "diag K_x", "diag D_x")):
+                                   ("F_x", "diag K_x", "diag D_x"), strict=False):
             _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], range(3))
             a.set_title(f"{title}: {label}")
     ax[0, 0].legend(fontsize=8)
@@ -117,7 +117,7 @@ def fig_joint_adaptation(log, joints=(0, 1)):
     for arm in (0, 1):
         for a, field, label in zip(ax[arm],
                                    ("joint_force", "joint_stiffness_diag", "joint_damping_diag"),
-                                   ("tau_sh", "diag K_sh", "diag D_sh")):
+                                   ("tau_sh", "diag K_sh", "diag D_sh"), strict=False):
             _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], joints, colours,
                              labels)
             a.set_title(f"{'left' if arm == 0 else 'right'} arm: {label}")

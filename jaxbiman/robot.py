@@ -36,13 +36,14 @@ __all__ = [
     "jacobian",
     "mass_matrix",
     "coriolis_matrix",
-    "coriolis_times",
     "gravity_torque",
     "friction_torque",
     "inverse_dynamics",
     "forward_dynamics",
     "arm_terms",
     "link_frames",
+    "jacobian_rate_times",
+    "rotation_error",
     "point_jacobian",
 ]
 
@@ -120,7 +121,7 @@ def make_arm(
     """
     d = np.asarray(d, dtype=np.float64)
     if d.ndim != 1 or d.shape[0] == 0:
-        raise ValueError(f"Arm.d must be a non-empty 1-D array of link offsets, got shape {d.shape}")
+        raise ValueError(f"Arm.d must be a non-empty 1-D array of link offsets, got {d.shape}")
     n = d.shape[0]
 
     def vec(name, x, shape, default=0.0):
@@ -169,7 +170,9 @@ def make_arm(
         if fields["qlim"][i, 0] >= fields["qlim"][i, 1]:
             raise ValueError(f"Arm.qlim of {link} must have min < max, got {fields['qlim'][i]}")
     if fields["coulomb_velocity"] <= 0:
-        raise ValueError(f"Arm.coulomb_velocity must be > 0 rad/s, got {fields['coulomb_velocity']}")
+        raise ValueError(
+            f"Arm.coulomb_velocity must be > 0 rad/s, got {fields['coulomb_velocity']}"
+        )
     return Arm(**{k: jnp.asarray(v) for k, v in fields.items()})
 
 
@@ -250,28 +253,102 @@ def point_jacobian(frames, p, upto: int) -> jax.Array:
     return jnp.concatenate([jv.T, jw.T], axis=0)
 
 
-def _link_jacobians(arm: Arm, frames):
-    """Linear (n_links, n_joints, 3) and angular Jacobians of every link's centre of mass."""
+class _Links(NamedTuple):
+    """Per-link geometry at one configuration, base frame (n links, n joints)."""
+
+    z: jax.Array  # (n, 3) joint axes z_j (axis of joint j)
+    o: jax.Array  # (n, 3) joint origins o_j
+    com: jax.Array  # (n, 3) link centres of mass
+    jv: jax.Array  # (n_links, n_joints, 3) linear Jacobian rows of each centre of mass
+    jw: jax.Array  # (n_links, n_joints, 3) angular Jacobian rows of each link
+    inertia: jax.Array  # (n, 3, 3) R I R^T about the centre of mass
+    mass: jax.Array  # (n,) link masses
+
+
+def _links(arm: Arm, frames) -> _Links:
     n = arm.n
+    dt = frames.dtype
     R = frames[1:, :3, :3]
-    pc = jnp.einsum("lij,lj->li", R, arm.com.astype(frames.dtype)) + frames[1:, :3, 3]  # (n, 3)
+    pc = jnp.einsum("lij,lj->li", R, arm.com.astype(dt)) + frames[1:, :3, 3]  # (n, 3)
     z = frames[:-1, :3, 2]
     o = frames[:-1, :3, 3]
-    mask = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(frames.dtype)  # joint j <= link l
+    mask = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(dt)  # joint j <= link l
     jv = jnp.cross(z[None, :, :], pc[:, None, :] - o[None, :, :]) * mask[..., None]
     jw = z[None, :, :] * mask[..., None]
-    return jv, jw, R
+    inertia = jnp.einsum("lij,ljk,lmk->lim", R, arm.inertia.astype(dt), R)  # R I R^T
+    return _Links(z, o, pc, jv, jw, inertia, arm.mass.astype(dt))
 
 
-def _mass_and_gravity(arm: Arm, frames):
-    jv, jw, R = _link_jacobians(arm, frames)
-    dt = frames.dtype
-    inertia_base = jnp.einsum("lij,ljk,lmk->lim", R, arm.inertia.astype(dt), R)  # R I R^T
-    M = jnp.einsum("l,ljk,lmk->jm", arm.mass.astype(dt), jv, jv)
-    M = M + jnp.einsum("ljk,lkp,lmp->jm", jw, inertia_base, jw)
+def _mass_and_gravity(arm: Arm, links: _Links):
+    dt = links.jv.dtype
+    M = jnp.einsum("l,ljk,lmk->jm", links.mass, links.jv, links.jv)
+    M = M + jnp.einsum("ljk,lkp,lmp->jm", links.jw, links.inertia, links.jw)
     M = M + jnp.diag(arm.armature.astype(dt))
-    G = -jnp.einsum("l,ljk,k->j", arm.mass.astype(dt), jv, arm.gravity.astype(dt))
+    G = -jnp.einsum("l,ljk,k->j", links.mass, links.jv, arm.gravity.astype(dt))
     return M, G
+
+
+def _axis_rates(z, o, w):
+    """Rates of the joint axes and origins at joint speeds w: (z_j w_j, dz_j/dt, do_j/dt)."""
+    n = z.shape[0]
+    strict = (jnp.arange(n)[None, :] < jnp.arange(n)[:, None]).astype(w.dtype)  # [j, k]: k < j
+    zw = z * w[:, None]
+    zdot = jnp.cross(strict @ zw, z)  # the frame carrying z_j turns with joints k < j
+    odot = jnp.einsum("jk,jkc->jc", strict, jnp.cross(zw[None, :, :], o[:, None, :] - o[None]))
+    return zw, zdot, odot
+
+
+def _velocity_product(links: _Links, w):
+    """h(w) = C(q, w) w (n,): the velocity-product torque at joint rates w, analytically.
+
+    Newton-Euler projected on the link Jacobians: h = sum_l Jv_l^T m_l Jvdot_l w
+    + Jw_l^T (I_l Jwdot_l w + omega_l x I_l omega_l), with the Jacobian rates written in closed
+    form from the joint axes (no autodiff, no recursion).
+    """
+    z, o, pc = links.z, links.o, links.com
+    n = z.shape[0]
+    incl = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(w.dtype)  # [l, j]: j <= l
+    zw, zdot, odot = _axis_rates(z, o, w)
+    omega = incl @ zw  # angular velocity of each link
+    pdot = jnp.einsum("lk,lkc->lc", incl, jnp.cross(zw[None, :, :], pc[:, None, :] - o[None]))
+    r = pc[:, None, :] - o[None, :, :]  # (l, j, 3)
+    jvdot = jnp.cross(zdot[None], r) + jnp.cross(z[None], pdot[:, None, :] - odot[None])
+    acc = jnp.einsum("lj,ljc->lc", incl * w[None, :], jvdot)  # Jvdot_l w
+    alpha = incl @ (zdot * w[:, None])  # Jwdot_l w
+    force = links.mass[:, None] * acc
+    i_omega = jnp.einsum("lij,lj->li", links.inertia, omega)
+    moment = jnp.einsum("lij,lj->li", links.inertia, alpha) + jnp.cross(omega, i_omega)
+    return jnp.einsum("ljk,lk->j", links.jv, force) + jnp.einsum("ljk,lk->j", links.jw, moment)
+
+
+def rotation_error(R, R_ref) -> jax.Array:
+    """Rotation error (3,) rad of R relative to R_ref (both (3, 3), same frame).
+
+    vee of the skew part of R R_ref^T: the rotation vector for small errors, consistent with
+    the angular rows of the geometric Jacobian.
+    """
+    A = R @ R_ref.T
+    return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+
+
+def jacobian_rate_times(frames, w) -> jax.Array:
+    """Jdot(q, w) w (6,) of the end-effector Jacobian: the bias acceleration [m/s^2; rad/s^2]
+    at joint speeds w, from the (n+1, 4, 4) frames of :func:`link_frames`."""
+    z, o = frames[:-1, :3, 2], frames[:-1, :3, 3]
+    p = frames[-1, :3, 3]
+    zw, zdot, odot = _axis_rates(z, o, w)
+    pdot = jnp.sum(jnp.cross(zw, p[None, :] - o), axis=0)
+    jvdot = jnp.cross(zdot, p[None, :] - o) + jnp.cross(z, pdot[None, :] - odot)
+    return jnp.concatenate([w @ jvdot, w @ zdot])
+
+
+def _coriolis_times(links: _Links, qd, v):
+    """C(q, qd) v for the Christoffel C, by polarisation of h: (h(qd+v) - h(qd) - h(v)) / 2.
+
+    Exact because the Christoffel symbols are symmetric in their last two indices.
+    """
+    h = jax.vmap(lambda w: _velocity_product(links, w))(jnp.stack([qd + v, qd, v]))
+    return 0.5 * (h[0] - h[1] - h[2])
 
 
 def _ee_jacobian(frames):
@@ -299,14 +376,14 @@ def mass_matrix(arm: Arm, q) -> jax.Array:
     """Joint-space inertia matrix M(q), (n, n), kg m^2, including armature Jm G^2."""
     _check_arm(arm, "mass_matrix")
     q = _as_vector("q", "mass_matrix", q, arm.n)
-    return _mass_and_gravity(arm, _frames(arm, q))[0]
+    return _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[0]
 
 
 def gravity_torque(arm: Arm, q) -> jax.Array:
     """Joint torque (n,), N m, that holds the arm still against ``arm.gravity``."""
     _check_arm(arm, "gravity_torque")
     q = _as_vector("q", "gravity_torque", q, arm.n)
-    return _mass_and_gravity(arm, _frames(arm, q))[1]
+    return _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[1]
 
 
 def _christoffel(dM, qd):
@@ -319,23 +396,20 @@ def _christoffel(dM, qd):
 
 
 def _mass_jacobian(arm: Arm, q):
-    """(dM (n, n, n), (frames, M, G)): one forward-mode pass gives M, its derivative and G."""
-
-    def f(q):
-        frames = _frames(arm, q)
-        M, G = _mass_and_gravity(arm, frames)
-        return M, (frames, M, G)
-
-    return jax.jacfwd(f, has_aux=True)(q)
+    """dM (n, n, n) with dM[i, j, k] = dM_ij/dq_k, by forward-mode autodiff."""
+    return jax.jacfwd(lambda q: _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[0])(q)
 
 
 def coriolis_matrix(arm: Arm, q, qd) -> jax.Array:
-    """Coriolis/centrifugal matrix C(q, qd) (n, n) in Christoffel form: Mdot - 2C is skew."""
+    """Coriolis/centrifugal matrix C(q, qd) (n, n) in Christoffel form: Mdot - 2C is skew.
+
+    Built from the Christoffel symbols of dM/dq (forward-mode autodiff), independently of the
+    analytic velocity product used by the dynamics and the simulator's hot path.
+    """
     _check_arm(arm, "coriolis_matrix")
     q = _as_vector("q", "coriolis_matrix", q, arm.n)
     qd = _as_vector("qd", "coriolis_matrix", qd, arm.n)
-    dM, _ = _mass_jacobian(arm, q)
-    return _christoffel(dM, qd)
+    return _christoffel(_mass_jacobian(arm, q), qd)
 
 
 def friction_torque(arm: Arm, qd) -> jax.Array:
@@ -360,8 +434,9 @@ def inverse_dynamics(arm: Arm, q, qd, qdd) -> jax.Array:
     q = _as_vector("q", "inverse_dynamics", q, arm.n)
     qd = _as_vector("qd", "inverse_dynamics", qd, arm.n)
     qdd = _as_vector("qdd", "inverse_dynamics", qdd, arm.n)
-    dM, (_, M, G) = _mass_jacobian(arm, q)
-    return M @ qdd + _christoffel(dM, qd) @ qd + G + _friction(arm, qd)
+    links = _links(arm, _frames(arm, q))
+    M, G = _mass_and_gravity(arm, links)
+    return M @ qdd + _velocity_product(links, qd) + G + _friction(arm, qd)
 
 
 def forward_dynamics(arm: Arm, q, qd, tau) -> jax.Array:
@@ -370,8 +445,9 @@ def forward_dynamics(arm: Arm, q, qd, tau) -> jax.Array:
     q = _as_vector("q", "forward_dynamics", q, arm.n)
     qd = _as_vector("qd", "forward_dynamics", qd, arm.n)
     tau = _as_vector("tau", "forward_dynamics", tau, arm.n)
-    dM, (_, M, G) = _mass_jacobian(arm, q)
-    bias = _christoffel(dM, qd) @ qd + G + _friction(arm, qd)
+    links = _links(arm, _frames(arm, q))
+    M, G = _mass_and_gravity(arm, links)
+    bias = _velocity_product(links, qd) + G + _friction(arm, qd)
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), tau - bias)
 
 
@@ -381,34 +457,47 @@ class ArmTerms(NamedTuple):
     Attributes:
         frames: (n+1, 4, 4) link frames in the base frame (frames[-1] is the end-effector pose).
         jacobian: (6, n) end-effector geometric Jacobian, base frame.
-        mass: (n, n) mass matrix, kg m^2.
-        dmass: (n, n, n) dM_ij/dq_k, kg m^2/rad.
-        gravity: (n,) gravity-holding torque, N m.
+        mass: (n, n) mass matrix M(q), kg m^2.
+        gravity: (n,) gravity-holding torque G(q), N m.
+        links: per-link geometry (axes, centres of mass, link Jacobians, inertias).
     """
 
     frames: jax.Array
     jacobian: jax.Array
     mass: jax.Array
-    dmass: jax.Array
     gravity: jax.Array
+    links: _Links
 
     @property
     def pose(self) -> jax.Array:
         """(4, 4) end-effector pose in the base frame."""
         return self.frames[-1]
 
+    def velocity_product(self, qd) -> jax.Array:
+        """C(q, qd) qd (n,), N m."""
+        return _velocity_product(self.links, qd)
+
+    def coriolis_times(self, qd, v) -> jax.Array:
+        """C(q, qd) v (n,) for the Christoffel C, without forming C."""
+        return _coriolis_times(self.links, qd, v)
+
     def coriolis(self, qd) -> jax.Array:
-        """C(q, qd) (n, n), Christoffel form."""
-        return _christoffel(self.dmass, qd)
+        """C(q, qd) (n, n), Christoffel form, column by column from :meth:`coriolis_times`."""
+        n = qd.shape[0]
+        eye = jnp.eye(n, dtype=qd.dtype)
+        return jax.vmap(lambda e: self.coriolis_times(qd, e), out_axes=1)(eye)
 
 
 def arm_terms(arm: Arm, q) -> ArmTerms:
-    """Pose, Jacobian, M, dM/dq and G at q (n,) from one fused forward-kinematics pass.
+    """Pose, Jacobian, M and G at q (n,) from one fused forward-kinematics pass.
 
-    The hot path of the simulator: the bias torque is ``terms.coriolis(qd) @ qd + terms.gravity``
-    and ``C(q, qd) v`` for any v costs one contraction, without recomputing kinematics.
+    The hot path of the simulator: ``terms.velocity_product(qd)`` and
+    ``terms.coriolis_times(qd, v)`` give C(q, qd) qd and C(q, qd) v without recomputing
+    kinematics or differentiating M.
     """
     _check_arm(arm, "arm_terms")
     q = _as_vector("q", "arm_terms", q, arm.n)
-    dM, (frames, M, G) = _mass_jacobian(arm, q)
-    return ArmTerms(frames=frames, jacobian=_ee_jacobian(frames), mass=M, dmass=dM, gravity=G)
+    frames = _frames(arm, q)
+    links = _links(arm, frames)
+    M, G = _mass_and_gravity(arm, links)
+    return ArmTerms(frames=frames, jacobian=_ee_jacobian(frames), mass=M, gravity=G, links=links)

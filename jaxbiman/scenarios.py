@@ -152,7 +152,9 @@ def paper_scenario(name: str, **overrides) -> Scenario:
         raise ValueError(f"paper_scenario: name must be one of {PAPER_SCENARIOS}, got {name!r}")
     form = overrides.pop("law_form", "per_step")
     if form not in adaptation.FORMS:
-        raise ValueError(f"paper_scenario: law_form must be one of {adaptation.FORMS}, got {form!r}")
+        raise ValueError(
+            f"paper_scenario: law_form must be one of {adaptation.FORMS}, got {form!r}"
+        )
     ctrl = Controller(task=control.paper_task_law(form), joint=control.paper_joint_law(form))
     if name == "no_adaptation":
         ctrl = ctrl.without_task().without_joint()

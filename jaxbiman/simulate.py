@@ -119,8 +119,10 @@ def initial_state(sc: Scenario) -> SimState:
     )
 
 
-def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h):
-    """One semi-implicit Euler step of both arms and the ball under held torques tau_u."""
+def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h, coriolis=None):
+    """One semi-implicit Euler step of both arms and the ball under held torques tau_u.
+
+    ``coriolis`` (2, n) = C(q, qd) qd when the caller has it already (first substep)."""
     J = terms.jacobian  # (2, 6, n), world = base orientation
     x = su.bases + terms.frames[:, -1, :3, 3]
     v = jnp.einsum("aij,aj->ai", J[:, :3, :], qd)
@@ -133,7 +135,8 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h):
     else:
         j_push = J
     tau_ext = jax.vmap(external_torque, in_axes=(None, None, 0))(sc.push, t, j_push)  # eq. (30)
-    coriolis = jax.vmap(lambda dm, w: robot._christoffel(dm, w) @ w)(terms.dmass, qd)
+    if coriolis is None:
+        coriolis = jax.vmap(robot.ArmTerms.velocity_product)(terms, qd)
     friction = jax.vmap(robot.friction_torque, in_axes=(None, 0))(sc.arm, qd)
     rhs = tau_u + tau_hand + tau_ext - coriolis - terms.gravity - friction  # eq. (6)
     qdd = jax.vmap(lambda M, r: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), r))(
@@ -164,26 +167,28 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
         sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, su.R0, xd_ref
     )
-    coriolis = jax.vmap(robot.ArmTerms.coriolis)(terms, state.qd)
+    # h(w) = C(q, qd) w at w = qd + qd*, qd, qd*: C qd* by polarisation, C qd for the physics
+    speeds = jnp.stack([state.qd + ref.qd, state.qd, ref.qd], axis=1)  # (2, 3, n)
+    vp = jax.vmap(lambda tm, w: jax.vmap(tm.velocity_product)(w))(terms, speeds)
+    coriolis_ref = 0.5 * (vp[:, 0] - vp[:, 1] - vp[:, 2])
     ctrl_new, torques = jax.vmap(control.step, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, None))(
-        sc.controller, state.control, err, terms.mass, coriolis, terms.gravity, terms.jacobian,
-        ref.qd, ref.qdd, dt
+        sc.controller, state.control, err, terms.mass, coriolis_ref, terms.gravity,
+        terms.jacobian, ref.qd, ref.qdd, dt
     )
 
     h = dt / sc.substeps
 
-    def sub(carry, j):
+    def sub(carry, j, coriolis=None):
         q, qd, ball, tm = carry
-        *new, f_hand = _physics_step(sc, su, q, qd, ball, tm, torques.total, t + j * h, h)
+        *new, f_hand = _physics_step(sc, su, q, qd, ball, tm, torques.total, t + j * h, h,
+                                     coriolis)
         return tuple(new), f_hand
 
-    carry = (state.q, state.qd, state.ball, terms)
-    if sc.substeps == 1:
-        (q_new, qd_new, ball_new, terms_new), f_hand_now = sub(carry, 0)
-    else:
-        steps = jnp.arange(sc.substeps, dtype=state.q.dtype)
-        (q_new, qd_new, ball_new, terms_new), f_hands = jax.lax.scan(sub, carry, steps)
-        f_hand_now = f_hands[0]
+    carry, f_hand_now = sub((state.q, state.qd, state.ball, terms), 0, vp[:, 1])
+    if sc.substeps > 1:
+        steps = jnp.arange(1, sc.substeps, dtype=state.q.dtype)
+        carry, _ = jax.lax.scan(sub, carry, steps)
+    q_new, qd_new, ball_new, terms_new = carry
 
     # failure detection (after the physics of this period)
     x_new = su.bases + terms_new.frames[:, -1, :3, 3]

@@ -99,44 +99,41 @@ class JointReference(NamedTuple):
     qdd: jax.Array
 
 
-def _joint_rates(arm, base_rotation, q, v_world, a_world):
-    """qd* = J^-1 Xdot*, eq. (11), and qdd* = J^-1 (Xddot* - Jdot qd*), eq. (12)."""
-    R = base_rotation
-    zeros = jnp.zeros(3, dtype=q.dtype)
-    xd = jnp.concatenate([R.T @ v_world, zeros])
-    xdd = jnp.concatenate([R.T @ a_world, zeros])
-    jac = lambda q: robot.jacobian(arm, q)
-    J = jac(q)
-    qd = jnp.linalg.solve(J, xd)
-    _, jdot_qd = jax.jvp(jac, (q,), (qd,))
-    qdd = jnp.linalg.solve(J, xdd - jdot_qd @ qd)
-    return qd, qdd
-
-
 def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int) -> JointReference:
-    """Integrate qd* = J^-1(q*) Xdot*(t) from q*(0) = q0 with RK4 at step dt, eqs. (11)-(12).
+    """Joint reference from qd* = J^-1(q*) Xdot*(t), q* = integral of qd*, eqs. (11)-(12).
 
-    The reference is built from the reference alone (J at q*, PAPER_NOTES 9), inside
-    ``lax.scan``. ``base_rotation`` (3, 3) maps the arm's base frame to the world frame.
+    Built from the reference alone (J at q*, PAPER_NOTES 9) inside ``lax.scan``: each step
+    integrates q* with a second-order Taylor step, qd* dt + qdd* dt^2 / 2, and removes the
+    integration drift with one Newton step on the pose error (closed-loop inverse kinematics),
+    so fkine(q*) follows X* to round-off for the whole horizon. qdd* = J^-1 (Xddot* - Jdot qd*).
+    One kinematic pass and one LU factorisation per step. ``base_rotation`` (3, 3) maps the
+    arm's base frame to the world frame.
 
     Returns:
         :class:`JointReference` sampled at t_k = k dt, k = 0..n_steps-1.
     """
-    start = jnp.zeros(3, dtype=q0.dtype)  # displacement only: the start drops out of rates
+    dtype = q0.dtype
+    frames0 = robot.link_frames(arm, q0)
+    p0, R0 = frames0[-1, :3, 3], frames0[-1, :3, :3]
+    Rb = jnp.asarray(base_rotation, dtype)
+    zeros = jnp.zeros(3, dtype)
 
-    def rates(q, t):
-        _, v, a = task_reference(traj, start, t)
-        return _joint_rates(arm, base_rotation, q, v, a)
-
-    def step(q, k):
+    def step(q_pred, k):
         t = k * dt
-        qd, qdd = rates(q, t)
-        k1 = qd
-        k2 = rates(q + 0.5 * dt * k1, t + 0.5 * dt)[0]
-        k3 = rates(q + 0.5 * dt * k2, t + 0.5 * dt)[0]
-        k4 = rates(q + dt * k3, t + dt)[0]
-        q_next = q + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return q_next, (q, qd, qdd)
+        p_ref, v, a = task_reference(traj, zeros, t)  # world-frame displacement from start
+        frames = robot.link_frames(arm, q_pred)
+        J = robot.point_jacobian(frames, frames[-1, :3, 3], arm.n)
+        R = frames[-1, :3, :3]
+        pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - frames[-1, :3, 3],
+                                    -robot.rotation_error(R, R0)])
+        lu = jax.scipy.linalg.lu_factor(J)
+        rhs = jnp.stack([pose_err, jnp.concatenate([Rb.T @ v, zeros])], axis=1)
+        sol = jax.scipy.linalg.lu_solve(lu, rhs)
+        q = q_pred + sol[:, 0]  # Newton correction of the drift
+        qd = sol[:, 1]  # eq. (11)
+        xdd = jnp.concatenate([Rb.T @ a, zeros])
+        qdd = jax.scipy.linalg.lu_solve(lu, xdd - robot.jacobian_rate_times(frames, qd))  # (12)
+        return q + dt * qd + 0.5 * dt**2 * qdd, (q, qd, qdd)
 
-    _, (q, qd, qdd) = jax.lax.scan(step, q0, jnp.arange(n_steps, dtype=q0.dtype))
+    _, (q, qd, qdd) = jax.lax.scan(step, jnp.asarray(q0, dtype), jnp.arange(n_steps, dtype=dtype))
     return JointReference(q, qd, qdd)

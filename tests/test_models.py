@@ -164,7 +164,7 @@ def test_zero_error_terms_decay_geometrically(form, factor):
     out = s
     for _ in range(10):
         out = adaptation.update(_law(form), out, z, z, z, 1e-3)
-    for got, want in zip(out, s):
+    for got, want in zip(out, s, strict=False):
         np.testing.assert_allclose(got, np.asarray(want) * factor**10, rtol=1e-12)
 
 
