@@ -1,4 +1,4 @@
-"""Command line: ``jaxbiman {info,reproduce,bench}``; parses arguments, calls the layers below."""
+"""Command line: ``jaxbiman {info,reproduce,sweep,tune,bench}``; parses, then calls the layers."""
 
 from __future__ import annotations
 
@@ -42,6 +42,86 @@ def _bench(args) -> int:
     return 0
 
 
+def _parse_axis(text: str):
+    """'path=start:stop:num' (inclusive linspace) or 'path=v1,v2,...'."""
+    import numpy as np
+
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--axis wants PATH=VALUES, got {text!r}")
+    path, values = text.split("=", 1)
+    try:
+        if ":" in values:
+            start, stop, num = values.split(":")
+            return path, np.linspace(float(start), float(stop), int(num))
+        return path, np.array([float(v) for v in values.split(",")])
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--axis {text!r}: {err}") from None
+
+
+def _sweep(args) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import plots
+    from .scenarios import paper_scenario
+    from .sweep import run_sweep
+
+    overrides = {"n_steps": args.steps} if args.steps else {}
+    base = paper_scenario(args.scenario, substeps=args.substeps, **overrides)
+    axes = dict(args.axis)
+    n = int(np.prod([len(v) for v in axes.values()]))
+    print(f"sweep of {args.scenario}: {n} conditions x {base.n_steps} control steps "
+          f"-> {args.out}", file=sys.stderr)
+    res = run_sweep(base, axes, out=args.out, chunk=args.chunk,
+                    progress=lambda m: print(m, end="", file=sys.stderr, flush=True))
+    print(file=sys.stderr)
+    out = Path(args.out)
+    names = list(axes)
+    fig = plots.fig_sweep(res, names[0], names[1] if len(names) > 1 else None, args.metric)
+    fig.savefig(out / "sweep.png", dpi=110)
+    rows = ["\t".join(names + ["completed", "failure_time_s", args.metric + "_mean"])]
+    metric = np.asarray(res[args.metric]).reshape(n, -1).mean(axis=1)
+    for i in range(n):
+        vals = [f"{np.ravel(res['axis:' + k][i])[0]:g}" for k in names]
+        rows.append("\t".join(vals + [str(bool(res["completed"][i])),
+                                       f"{res['failure_time_s'][i]:g}", f"{metric[i]:.6g}"]))
+    (out / "results.tsv").write_text("\n".join(rows) + "\n")
+    done = int(np.sum(res["completed"]))
+    print(json.dumps({"conditions": n, "completed": done, "out": str(out)}))
+    return 0
+
+
+def _tune(args) -> int:
+    import json
+    from pathlib import Path
+
+    from . import plots
+    from .scenarios import paper_scenario
+    from .tune import tune
+
+    overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
+    base = paper_scenario(args.scenario, **overrides)
+    res = tune(base, args.param, steps=args.steps, learning_rate=args.lr,
+               progress=lambda m: print(m, file=sys.stderr, flush=True))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"scenario": args.scenario, "cost": res.cost.tolist(), "seconds": res.seconds,
+           "initial": {p: v[0].tolist() for p, v in res.params.items()},
+           "tuned": {p: v[-1].tolist() for p, v in res.params.items()}}
+    (out / "tune.json").write_text(json.dumps(doc, indent=1))
+    fig, ax = plots.plt.subplots(figsize=(5, 3.5), constrained_layout=True)
+    ax.plot(res.cost, "-o", ms=3)
+    ax.set_xlabel("update")
+    ax.set_ylabel("cost")
+    ax.set_title(f"tuning {', '.join(args.param)}")
+    fig.savefig(out / "tune.png", dpi=110)
+    print(json.dumps({"initial_cost": doc["cost"][0], "final_cost": doc["cost"][-1],
+                      "tuned": doc["tuned"]}, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per study)."""
     p = argparse.ArgumentParser(
@@ -60,6 +140,30 @@ def build_parser() -> argparse.ArgumentParser:
                      help="adaptation law as printed per control step, or its rate form")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=_reproduce)
+    from .scenarios import PAPER_SCENARIOS
+
+    sw = sub.add_parser("sweep", help="evaluate a scenario over a grid of parameters (vmap, "
+                        "resumable)")
+    sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS)
+    sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
+                    metavar="PATH=VALUES", help="e.g. vibration.amplitude=0:20:21 or "
+                    "vibration.frequency=50,100,200 (repeat for a grid)")
+    sw.add_argument("--steps", type=int, default=None, help="control steps (default: one period)")
+    sw.add_argument("--substeps", type=int, default=1, help="physics steps per control step")
+    sw.add_argument("--chunk", type=int, default=256, help="conditions per compiled call")
+    sw.add_argument("--metric", default="rms_tracking_error", help="metric to plot")
+    sw.add_argument("--out", default="out/sweep", help="output folder (default: %(default)s)")
+    sw.set_defaults(func=_sweep)
+    tu = sub.add_parser("tune", help="tune gains by gradient descent through the rollout")
+    tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS)
+    tu.add_argument("--param", action="append", required=True, metavar="PATH",
+                    help="gain to tune, e.g. controller.margin (repeatable)")
+    tu.add_argument("--steps", type=int, default=20, help="optimiser updates")
+    tu.add_argument("--lr", type=float, default=0.05, help="Adam step on log-gains")
+    tu.add_argument("--steps-horizon", type=int, default=None,
+                    help="control steps per rollout (default: one period)")
+    tu.add_argument("--out", default="out/tune", help="output folder (default: %(default)s)")
+    tu.set_defaults(func=_tune)
     b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)")
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats")
     b.add_argument("--json", default=None, metavar="FILE", help="also write results as JSON")

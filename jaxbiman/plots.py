@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
-           "fig_joint_adaptation", "TASK_COLOURS"]
+           "fig_joint_adaptation", "fig_sweep", "TASK_COLOURS"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -122,4 +122,41 @@ def fig_joint_adaptation(log, joints=(0, 1)):
                              labels)
             a.set_title(f"{'left' if arm == 0 else 'right'} arm: {label}")
     ax[0, 0].legend(fontsize=8)
+    return fig
+
+
+def fig_sweep(result: dict, x: str, y: str | None = None, metric: str = "rms_tracking_error"):
+    """A sweep at a glance: ``metric`` (mean over both hands) against one axis (line) or two
+    axes (heat map); failed conditions are marked."""
+    value = np.asarray(result[metric], dtype=float)
+    value = value.reshape(value.shape[0], -1).mean(axis=1)
+    ok = np.asarray(result["completed"], dtype=bool)
+    xs = np.asarray(result[f"axis:{x}"], dtype=float)
+    xs = xs.reshape(xs.shape[0], -1)[:, 0]
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), constrained_layout=True)
+    if y is None:
+        order = np.argsort(xs)
+        ax.plot(xs[order], value[order], "-o", ms=3, label=metric)
+        ax.plot(xs[~ok], value[~ok], "rx", label="failed")
+        ax.set_xlabel(x)
+        ax.set_ylabel(metric)
+        ax.legend()
+    else:
+        ys = np.asarray(result[f"axis:{y}"], dtype=float)
+        ys = ys.reshape(ys.shape[0], -1)[:, 0]
+        ux, uy = np.unique(xs), np.unique(ys)
+        img = np.full((len(uy), len(ux)), np.nan)
+        fail = np.zeros_like(img, dtype=bool)
+        for xi, yi, v, k in zip(xs, ys, value, ok, strict=True):
+            img[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = v
+            fail[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = not k
+        mesh = ax.pcolormesh(ux, uy, img, shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=metric)
+        fy, fx = np.nonzero(fail)
+        ax.plot(ux[fx], uy[fy], "rx", label="failed")
+        if fail.any():
+            ax.legend(loc="upper right")
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+    ax.set_title(f"sweep: {metric}")
     return fig

@@ -1,0 +1,92 @@
+"""Gain tuning by gradient descent: ``jax.grad`` through the whole rollout, ``optax`` updates.
+
+The tuned gains (any leaves named by dotted paths, e.g. ``controller.task.q_stiffness`` or
+``controller.margin``) are optimised in log space, so they stay positive, against a cost built
+from the rollout's :class:`~jaxbiman.metrics.Summary`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .metrics import Summary
+from .scenarios import Scenario, get_path, set_path, validate
+from .simulate import _evaluate
+
+__all__ = ["default_cost", "TuneResult", "tune"]
+
+
+def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float = 1.0):
+    """Mean RMS ||eps_x|| of both hands + ``effort_weight`` x effort per second, plus a penalty
+    of 10 per unit of horizon lost to a failure (a failed run stops accumulating cost)."""
+    lost = 1.0 - summary.duration_s / horizon
+    effort_rate = jnp.sum(summary.effort) / jnp.maximum(summary.duration_s, 1e-9)
+    return jnp.mean(summary.rms_tracking_error) + effort_weight * effort_rate + 10.0 * lost
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """Outcome of :func:`tune`: the tuned scenario and the history of cost and gains."""
+
+    scenario: Scenario
+    cost: np.ndarray  # (steps + 1,) cost before each update and after the last
+    params: dict  # path -> (steps + 1, ...) gain values
+    seconds: float
+
+
+def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
+         cost: Callable | None = None, optimizer=None, progress=None) -> TuneResult:
+    """Minimise ``cost(evaluate(scenario))`` over the gains at ``paths`` by gradient descent.
+
+    Args:
+        base: starting scenario; its values at ``paths`` are the initial gains (must be > 0).
+        paths: dotted paths of the leaves to tune.
+        steps: optimiser updates.
+        learning_rate: step size of the default ``optax.adam`` on log-gains.
+        cost: ``Summary -> scalar``; default :func:`default_cost` over the base horizon.
+        optimizer: an ``optax.GradientTransformation`` to use instead of Adam.
+        progress: callable taking one line of text per update.
+    """
+    validate(base)
+    paths = list(paths)
+    for p in paths:
+        if np.any(np.asarray(get_path(base, p)) <= 0):
+            raise ValueError(f"tune: {p} must be > 0 to be tuned in log space, got "
+                             f"{np.asarray(get_path(base, p))}")
+    horizon = base.n_steps * float(base.control_dt)
+    cost = cost or (lambda s: default_cost(s, horizon=horizon))
+    theta = {p: jnp.log(jnp.asarray(get_path(base, p), float)) for p in paths}
+
+    def with_gains(theta):
+        sc = base
+        for p, v in theta.items():
+            sc = set_path(sc, p, jnp.exp(v))
+        return sc
+
+    value_and_grad = jax.jit(jax.value_and_grad(lambda th: cost(_evaluate(with_gains(th)))))
+    opt = optimizer or optax.adam(learning_rate)
+    state = opt.init(theta)
+    costs, history = [], {p: [] for p in paths}
+    t0 = time.perf_counter()
+    for i in range(steps + 1):
+        value, grad = value_and_grad(theta)
+        costs.append(float(value))
+        for p in paths:
+            history[p].append(np.exp(np.asarray(theta[p])))
+        if progress:
+            progress(f"step {i:3d}/{steps}: cost {float(value):.5f}")
+        if i == steps:
+            break
+        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
+            raise FloatingPointError(f"tune: non-finite gradient at step {i}")
+        updates, state = opt.update(grad, state, theta)
+        theta = optax.apply_updates(theta, updates)
+    return TuneResult(with_gains(theta), np.asarray(costs),
+                      {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0)

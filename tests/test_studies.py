@@ -1,0 +1,93 @@
+"""Sweeps (vmap, resume after interruption), gradient tuning and the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxbiman import cli, simulate, sweep, tune
+from jaxbiman.scenarios import paper_scenario
+
+AXES = {"vibration.amplitude": [0.0, 10.0, 60.0], "ball.mass": [0.5, 2.0]}
+
+
+@pytest.fixture(scope="module")
+def base():
+    return paper_scenario("task_space", n_steps=120)
+
+
+def test_grid_is_the_cartesian_product():
+    g = sweep.grid(AXES)
+    assert g["vibration.amplitude"].tolist() == [0, 0, 10, 10, 60, 60]
+    assert g["ball.mass"].tolist() == [0.5, 2.0] * 3
+
+
+def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path):
+    calls = []
+
+    def interrupt(msg):
+        calls.append(msg)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(base, AXES, out=tmp_path, chunk=2, progress=interrupt)
+    done = sorted(p.name for p in (tmp_path / "chunks").glob("chunk_*.npz"))
+    assert done == ["chunk_00000.npz", "chunk_00001.npz"]  # nothing computed is lost
+    stamp = (tmp_path / "chunks" / "chunk_00000.npz").stat().st_mtime_ns
+    res = sweep.run_sweep(base, AXES, out=tmp_path, chunk=2)
+    assert (tmp_path / "chunks" / "chunk_00000.npz").stat().st_mtime_ns == stamp  # reused
+    assert res["rms_tracking_error"].shape == (6, 2)
+    for i in (0, 3, 5):
+        single = simulate.evaluate(base.replace(
+            vibration__amplitude=res["axis:vibration.amplitude"][i],
+            ball__mass=res["axis:ball.mass"][i]))
+        np.testing.assert_allclose(res["rms_tracking_error"][i], single.rms_tracking_error,
+                                   rtol=1e-10)
+    np.testing.assert_allclose(sweep.load_sweep(tmp_path)["effort"], res["effort"])
+    # a different sweep in the same folder is refused rather than mixed in
+    with pytest.raises(ValueError, match="different sweep"):
+        sweep.run_sweep(base, {"vibration.amplitude": [1.0]}, out=tmp_path, chunk=2)
+
+
+def test_sweep_validates_every_condition_first(base):
+    with pytest.raises(ValueError, match="ball.mass"):
+        sweep.run_sweep(base, {"ball.mass": [1.0, -1.0]})
+
+
+def test_tuning_lowers_the_cost(base):
+    res = tune.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
+    assert res.cost[-1] < res.cost[0]
+    assert np.all(res.params["controller.margin"][-1] > 0)
+    with pytest.raises(ValueError, match="controller.joint.q_force"):
+        tune.tune(base, ["controller.joint.q_force"], steps=1)  # zero gains: not in log space
+
+
+def test_cli_help_lists_the_subcommands(capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    for command in ("info", "reproduce", "sweep", "tune", "bench"):
+        assert command in text
+
+
+def test_cli_info_prints_the_model(capsys):
+    assert cli.main(["info"]) == 0
+    out = capsys.readouterr().out
+    assert "31.6399" in out  # Corke's gravity load at qn, joint 2
+
+
+def test_cli_sweep_writes_results(tmp_path, capsys):
+    out = tmp_path / "sw"
+    code = cli.main(["sweep", "--scenario", "task_space", "--steps", "120",
+                     "--axis", "vibration.amplitude=0:10:2", "--out", str(out)])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["conditions"] == 2 and doc["completed"] == 2
+    assert (out / "sweep.png").exists() and (out / "results.tsv").exists()
+
+
+def test_cli_axis_parse_errors():
+    with pytest.raises(Exception, match="PATH=VALUES"):
+        cli._parse_axis("vibration.amplitude")
