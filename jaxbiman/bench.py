@@ -293,15 +293,23 @@ def _dyn_functions(arm):
         "mass_matrix": (lambda q, qd, u: robot.mass_matrix(arm, q)),
         "inverse_dynamics": (lambda q, qd, u: robot.inverse_dynamics(arm, q, qd, u)),
         "forward_dynamics": (lambda q, qd, u: robot.forward_dynamics(arm, q, qd, u)),
+        "coriolis_matrix": (lambda q, qd, u: robot.coriolis_matrix(arm, q, qd)),
         "arm_terms": (lambda q, qd, u: robot.arm_terms(arm, q)),
+        "arm_terms + C qd": (lambda q, qd, u: _bias(robot.arm_terms(arm, q), qd)),
     }
+
+
+def _bias(terms, qd):
+    return terms, terms.velocity_product(qd)
 
 
 _PIN_EQUIVALENT = {
     "mass_matrix": "crba",
     "inverse_dynamics": "rnea",
     "forward_dynamics": "aba",
+    "coriolis_matrix": "computeCoriolisMatrix",
     "arm_terms": "computeAllTerms",
+    "arm_terms + C qd": "computeAllTerms",
 }
 
 
@@ -335,6 +343,7 @@ def _pin_call_s(pin, model, data, which, Q, QD, U, repeats: int) -> float:
         "crba": lambda q, qd, u: pin.crba(model, data, q),
         "rnea": lambda q, qd, u: pin.rnea(model, data, q, qd, u),
         "aba": lambda q, qd, u: pin.aba(model, data, q, qd, u),
+        "computeCoriolisMatrix": lambda q, qd, u: pin.computeCoriolisMatrix(model, data, q, qd),
         "computeAllTerms": lambda q, qd, u: pin.computeAllTerms(model, data, q, qd),
     }[which]
     means = []
@@ -471,7 +480,10 @@ def check_pinocchio_model(arm=None, samples: int = 8, seed: int = 0) -> dict:
     """Largest differences between Pinocchio and jaxbiman at random states (float64).
 
     Keys: fkine, mass (M), gravity (G), bias (C qd + G, from rnea with qdd = 0), coriolis
-    (Pinocchio's computeCoriolisMatrix against jaxbiman's Christoffel C), forward (aba).
+    (Pinocchio's computeCoriolisMatrix against jaxbiman's Christoffel C from autodiff of M),
+    coriolis_times_qd (the same times qd), velocity_product and coriolis_times (Pinocchio's
+    C qd and C v against the hot path's ``ArmTerms.velocity_product`` / ``coriolis_times``),
+    forward (aba against forward_dynamics).
     """
     pin = _import_pinocchio()
     arm = puma560() if arm is None else arm
@@ -480,10 +492,11 @@ def check_pinocchio_model(arm=None, samples: int = 8, seed: int = 0) -> dict:
     n = arm.n
     rng = np.random.default_rng(seed)
     err = dict.fromkeys(("fkine", "mass", "gravity", "bias", "coriolis", "coriolis_times_qd",
-                         "forward"), 0.0)
+                         "velocity_product", "coriolis_times", "forward"), 0.0)
     jit = {k: jax.jit(partial(f, arm)) for k, f in (
         ("fkine", robot.fkine), ("mass", robot.mass_matrix), ("gravity", robot.gravity_torque),
-        ("coriolis", robot.coriolis_matrix), ("forward", robot.forward_dynamics))}
+        ("coriolis", robot.coriolis_matrix), ("forward", robot.forward_dynamics),
+        ("terms", _hot_path))}
     for _ in range(samples):
         q = rng.uniform(-np.pi, np.pi, n)
         qd = rng.uniform(-2.0, 2.0, n)
@@ -500,12 +513,22 @@ def check_pinocchio_model(arm=None, samples: int = 8, seed: int = 0) -> dict:
         C_pin = np.array(pin.computeCoriolisMatrix(model, data, q, qd))
         diffs["coriolis"] = C_pin - C_jax
         diffs["coriolis_times_qd"] = C_pin @ qd - C_jax @ qd
+        v = rng.uniform(-2.0, 2.0, n)
+        h, cv = (np.asarray(x) for x in jit["terms"](q, qd, v))
+        diffs["velocity_product"] = C_pin @ qd - h
+        diffs["coriolis_times"] = C_pin @ v - cv
         fwd = np.asarray(jit["forward"](q, qd, tau))
         diffs["forward"] = (pin.aba(model, data, q, qd, tau) - fwd
                             if info["aba_includes_armature"] else np.zeros(n))
         for k, v in diffs.items():
             err[k] = max(err[k], float(np.max(np.abs(v))))
     return {"max_abs_diff": err, "samples": samples, **info}
+
+
+def _hot_path(arm, q, qd, v):
+    """C(q, qd) qd and C(q, qd) v the simulator's way (analytic, from arm_terms)."""
+    terms = robot.arm_terms(arm, q)
+    return terms.velocity_product(qd), terms.coriolis_times(qd, v)
 
 
 def ct_reference(q0=QN, displacement=CT_DISPLACEMENT, duration=CT_DURATION, dt=CT_DT,
@@ -527,10 +550,10 @@ def _ct_scan(arm, q0, ref, dt, kp, kd):
         q, qd = carry
         q_ref, qd_ref, qdd_ref = r
         tm = robot.arm_terms(arm, q)
-        C = tm.coriolis(qd)
-        tau = tm.mass @ qdd_ref + C @ qd_ref + tm.gravity - kp * (q - q_ref) - kd * (qd - qd_ref)
+        c_ref = tm.coriolis_times(qd, qd_ref)  # C(q, qd) qd*, Christoffel C
+        tau = tm.mass @ qdd_ref + c_ref + tm.gravity - kp * (q - q_ref) - kd * (qd - qd_ref)
         chol = jax.scipy.linalg.cho_factor(tm.mass)
-        qdd = jax.scipy.linalg.cho_solve(chol, tau - C @ qd - tm.gravity)
+        qdd = jax.scipy.linalg.cho_solve(chol, tau - tm.velocity_product(qd) - tm.gravity)
         qd = qd + dt * qdd  # semi-implicit Euler
         return (q + dt * qd, qd), q
 
@@ -544,8 +567,9 @@ _ct_scan_jit = jax.jit(_ct_scan)
 def ct_job_jax(arm=None, ref=None, dt=CT_DT, gains=CT_GAINS):
     """The one-arm computed-torque job with jaxbiman under ``lax.scan``.
 
-    ``tau = M qdd* + C(q, qd) qd* + G - Kp e - Kd ed`` (Christoffel C), then
-    ``qdd = M^-1 (tau - C qd - G)`` and semi-implicit Euler. Starts at rest on the reference.
+    ``tau = M qdd* + C(q, qd) qd* + G - Kp e - Kd ed`` (Christoffel C, ``coriolis_times``), then
+    ``qdd = M^-1 (tau - C qd - G)`` (``velocity_product``, Cholesky) and semi-implicit Euler, as
+    the simulator's hot path does. Starts at rest on the reference.
 
     Returns:
         (q (N, n) before each step, q after the last step, qd after the last step), jax arrays.
@@ -777,8 +801,10 @@ def format_table(results: dict) -> str:
                 for x in d["rows"]]
         out.append(_table(["function", "jitted single call", f"in jitted scan ({d['scan_calls']})",
                            f"vmap {d['batch']} per element", "Pinocchio call from Python"], rows))
-        out.append("\nSingle call includes Python dispatch; Pinocchio's arm_terms analogue "
-                   "computeAllTerms has no dM/dq (jaxbiman's arm_terms has).")
+        out.append("\nSingle call includes Python dispatch. arm_terms = frames, end-effector "
+                   "Jacobian, M, G and link geometry; Pinocchio's computeAllTerms also gives "
+                   "C qd + G, the Jacobians and more. coriolis_matrix builds C by autodiff of M "
+                   "(the hot path uses the analytic velocity product instead).")
 
     p = results.get("pinocchio")
     if p:
@@ -802,7 +828,9 @@ def format_table(results: dict) -> str:
                 f"jaxbiman/Pinocchio speed = {p['speed_ratio_jax_over_pin']:.2f}x. Model check "
                 f"({p['model_check']['samples']} random states): M {c['mass']:.1e}, "
                 f"G {c['gravity']:.1e}, C qd + G {c['bias']:.1e}, aba {c['forward']:.1e}, "
-                f"Pinocchio C vs Christoffel C {c['coriolis']:.1e}.")
+                f"hot-path C qd {c['velocity_product']:.1e} and C v {c['coriolis_times']:.1e}; "
+                f"Pinocchio's computeCoriolisMatrix vs jaxbiman's Christoffel C "
+                f"{c['coriolis']:.1e}.")
     out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
     return "\n".join(out)
 

@@ -99,7 +99,7 @@ def _tune(args) -> int:
 
     from . import plots
     from .scenarios import paper_scenario
-    from .tune import tune
+    from .tuning import tune
 
     overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
     base = paper_scenario(args.scenario, **overrides)
