@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import metrics, robot, simulate, trajectory
+from . import robot, simulate, trajectory
 from .puma560 import QN, puma560
 from .scenarios import paper_scenario, validate
 
@@ -227,23 +227,6 @@ def _bench_batch(cfg: _Config, progress) -> dict:
 # --------------------------------------------------------------------------- 3. gradient
 
 
-def _evaluate_checkpointed(sc):
-    """Bench-side copy of ``simulate._evaluate`` with ``jax.checkpoint`` around the scan body
-    (the engine has no option for it yet): the backward pass stores only the carry per step."""
-    su = simulate._setup(sc)
-
-    @jax.checkpoint
-    def body(carry, xs):
-        state, acc = carry
-        state, row = simulate._control_step(sc, su, state, xs)
-        return (state, metrics.update(acc, row)), None
-
-    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
-    (_, acc), _ = jax.lax.scan(body, (simulate.initial_state(sc), acc0),
-                               simulate._scan_inputs(sc))
-    return metrics.finalize(acc)
-
-
 def _loss(evaluate, q_stiffness, sc):
     summary = evaluate(sc.replace(controller__task__q_stiffness=q_stiffness))
     return jnp.sum(summary.rms_tracking_error)
@@ -259,16 +242,13 @@ def _bench_grad(cfg: _Config, progress) -> dict:
     t = _timeit(compiled, qs, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
     out["forward"] = {"compile_s": compile_s, **t, "memory": _memory(compiled)}
     value = float(compiled(qs, sc))
-    variants = (("grad", simulate._evaluate), ("grad_checkpointed", _evaluate_checkpointed))
+    variants = (("grad", simulate._evaluate),
+                ("grad_checkpointed", partial(simulate._evaluate, checkpoint=True)))
     grads = {}
     for name, evaluate in variants:
         progress(f"  {name}")
         g = jax.jit(jax.grad(partial(_loss, evaluate)))
-        try:
-            compiled, compile_s = _compile(g, qs, sc)
-        except Exception as exc:  # noqa: BLE001 - engine internals moved: report, carry on
-            out[name] = {"error": f"n/a ({type(exc).__name__}: {exc})"}
-            continue
+        compiled, compile_s = _compile(g, qs, sc)
         t = _timeit(compiled, qs, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
         grads[name] = np.asarray(compiled(qs, sc))
         out[name] = {"compile_s": compile_s, **t, "memory": _memory(compiled),
@@ -280,8 +260,7 @@ def _bench_grad(cfg: _Config, progress) -> dict:
         g0, g1 = grads["grad"], grads["grad_checkpointed"]
         out["checkpoint_max_rel_diff"] = float(np.max(np.abs(g1 - g0))
                                                / max(np.max(np.abs(g0)), 1e-300))
-    out["checkpoint_note"] = ("bench-side copy of simulate._evaluate with jax.checkpoint on the "
-                              "scan body; the engine has no checkpoint option yet")
+    out["checkpoint_note"] = "simulate.evaluate(checkpoint=True): jax.checkpoint on the scan body"
     return out
 
 

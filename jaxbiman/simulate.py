@@ -264,7 +264,9 @@ def _rollout(sc: Scenario):
     return final, log
 
 
-def _evaluate(sc: Scenario):
+def _evaluate(sc: Scenario, checkpoint: bool = False):
+    """Summary of a rollout; ``checkpoint`` rematerialises each step in the backward pass
+    (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory."""
     su = _setup(sc)
 
     def body(carry, xs):
@@ -272,13 +274,15 @@ def _evaluate(sc: Scenario):
         state, row = _control_step(sc, su, state, xs)
         return (state, metrics.update(acc, row)), None
 
+    if checkpoint:
+        body = jax.checkpoint(body)
     acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
     (_, acc), _ = jax.lax.scan(body, (initial_state(sc), acc0), _scan_inputs(sc))
     return metrics.finalize(acc)
 
 
 _rollout_jit = jax.jit(_rollout)
-_evaluate_jit = jax.jit(_evaluate)
+_evaluate_jit = jax.jit(_evaluate, static_argnames=("checkpoint",))
 
 
 def rollout(scenario: Scenario, *, return_state: bool = False):
@@ -293,13 +297,14 @@ def rollout(scenario: Scenario, *, return_state: bool = False):
     return (log, final) if return_state else log
 
 
-def evaluate(scenario: Scenario) -> metrics.Summary:
+def evaluate(scenario: Scenario, *, checkpoint: bool = False) -> metrics.Summary:
     """Simulate a scenario and return only its :class:`~jaxbiman.metrics.Summary`.
 
     Same numbers as ``summarise(rollout(scenario))`` but keeps no time series, so memory does not
     grow with the horizon: the function to ``vmap`` over thousands of conditions or to
-    differentiate.
+    differentiate. ``checkpoint=True`` cuts the memory of ``jax.grad`` through it (each step is
+    recomputed in the backward pass instead of stored).
     """
     if is_concrete(scenario):
         validate(scenario)
-    return _evaluate_jit(scenario)
+    return _evaluate_jit(scenario, checkpoint=checkpoint)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxbiman import cli, simulate, sweep, tune
+from jaxbiman import cli, simulate, sweep, tuning
 from jaxbiman.scenarios import paper_scenario
 
 AXES = {"vibration.amplitude": [0.0, 10.0, 60.0], "ball.mass": [0.5, 2.0]}
@@ -56,11 +56,11 @@ def test_sweep_validates_every_condition_first(base):
 
 
 def test_tuning_lowers_the_cost(base):
-    res = tune.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
+    res = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
     assert res.cost[-1] < res.cost[0]
     assert np.all(res.params["controller.margin"][-1] > 0)
     with pytest.raises(ValueError, match="controller.joint.q_force"):
-        tune.tune(base, ["controller.joint.q_force"], steps=1)  # zero gains: not in log space
+        tuning.tune(base, ["controller.joint.q_force"], steps=1)  # zero gains: not in log space
 
 
 def test_cli_help_lists_the_subcommands(capsys):

@@ -1,0 +1,67 @@
+"""Tests of :mod:`jaxbiman.bench` that time nothing: the Pinocchio model builder agrees with
+jaxbiman, the one-arm computed-torque job tracks its reference, and the tables degrade
+gracefully without Pinocchio."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import jaxbiman as jb
+from jaxbiman import bench
+from jaxbiman.scenarios import paper_scenario
+
+TOL = 1e-10
+
+
+@pytest.mark.parametrize("armature", [True, False])
+def test_pinocchio_model_matches_jaxbiman(armature):
+    pytest.importorskip("pinocchio")
+    check = bench.check_pinocchio_model(jb.puma560(armature=armature), samples=4, seed=1)
+    err = check["max_abs_diff"]
+    for key in ("fkine", "mass", "gravity", "bias", "coriolis_times_qd", "velocity_product",
+                "coriolis_times", "forward"):
+        assert err[key] < TOL, (key, err[key])
+
+
+def test_ct_job_tracks_reference():
+    # a fast move (0.2 s) so the 200 steps exercise the dynamics
+    ref = bench.ct_reference(duration=0.2, n_steps=200)
+    qs, q_end, qd_end = bench.ct_job_jax(ref=ref)
+    qs = np.asarray(qs)
+    assert qs.shape == ref[0].shape
+    assert np.max(np.abs(ref[0][-1] - ref[0][0])) > 0.25  # the reference really moves
+    assert np.max(np.abs(qs - ref[0])) < 1e-3
+    assert np.max(np.abs(np.asarray(q_end) - ref[0][-1])) < 1e-3
+    assert np.max(np.abs(np.asarray(qd_end))) < 0.1  # at rest at the end of the move
+
+
+def test_ct_job_pinocchio_matches_jax():
+    pytest.importorskip("pinocchio")
+    ref = bench.ct_reference(duration=0.2, n_steps=200)
+    model, info = bench.build_pinocchio_model()
+    qs_pin, _, _ = bench.ct_job_pinocchio(model, info, ref)
+    qs_jax, _, _ = bench.ct_job_jax(ref=ref)
+    assert np.max(np.abs(qs_pin - np.asarray(qs_jax))) < 1e-9
+
+
+def test_batch_axes_maps_only_the_batched_leaf():
+    sc = paper_scenario("hybrid_external")
+    batched = bench._batched_scenario(sc, 3)
+    axes = jax.tree_util.tree_leaves(bench.batch_axes(batched, sc))
+    assert axes == [0]
+
+
+def test_pinocchio_row_says_how_to_install(monkeypatch):
+    monkeypatch.setattr(bench, "_import_pinocchio", lambda: None)
+    cfg = dataclasses.replace(bench._QUICK, repeats=1, pin_steps=20)
+    section = bench._bench_pinocchio(cfg, progress=lambda msg: None)
+    assert section["pinocchio"] == {"error": bench.PIN_MISSING}
+    table = bench.format_table(
+        {"mode": "quick", "environment": bench.environment(), "pinocchio": section}
+    )
+    assert bench.PIN_MISSING in table
+    assert "jaxbiman (lax.scan" in table
