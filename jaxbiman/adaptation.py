@@ -27,6 +27,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._algebra import mv
+
 __all__ = ["AdaptiveLaw", "AdaptiveState", "FORMS", "init", "forgetting", "update", "feedback"]
 
 FORMS = ("per_step", "continuous")
@@ -98,4 +100,4 @@ def update(law: AdaptiveLaw, state: AdaptiveState, e, ed, eps, dt) -> AdaptiveSt
 
 def feedback(state: AdaptiveState, e, ed):
     """The adapted force/torque -F - K e - D ed, eqs. (15), (21), (33)."""
-    return -state.force - state.stiffness @ e - state.damping @ ed
+    return -state.force - mv(state.stiffness, e) - mv(state.damping, ed)

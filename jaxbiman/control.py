@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import adaptation, robot
+from ._algebra import mtv, mv
 from .adaptation import AdaptiveLaw, AdaptiveState
 
 __all__ = [
@@ -162,13 +163,13 @@ def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_r
     if ctrl.margin_space == "joint":
         margin = ctrl.margin * err.eps
     elif ctrl.margin_space == "task":
-        margin = jac_world.T @ (ctrl.margin * err.eps_x)
+        margin = mtv(jac_world, ctrl.margin * err.eps_x)
     else:
         raise ValueError(
             f"Controller.margin_space must be one of {MARGIN_SPACES}, got {ctrl.margin_space!r}"
         )
-    basic = mass @ qdd_ref + coriolis_ref + gravity - margin  # eq. (14)
-    tau_x = jac_world.T @ adaptation.feedback(task, err.e_x, err.ed_x)  # eqs. (21)-(22)
+    basic = mv(mass, qdd_ref) + coriolis_ref + gravity - margin  # eq. (14)
+    tau_x = mtv(jac_world, adaptation.feedback(task, err.e_x, err.ed_x))  # eqs. (21)-(22)
     tau_j = ctrl.joint.mask * adaptation.feedback(joint, err.e, err.ed)  # eqs. (15), (33)
     total = basic + tau_x + tau_j  # eq. (23) / (26) / (34)
     return ControllerState(task, joint), Torques(total, basic, tau_x, tau_j)

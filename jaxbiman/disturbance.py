@@ -8,6 +8,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from ._algebra import mtv
+
 __all__ = ["Vibration", "Push", "internal_forces", "external_wrench", "external_torque"]
 
 
@@ -67,4 +69,4 @@ def external_wrench(push: Push, t):
 
 def external_torque(push: Push, t, jac_world):
     """Joint torque (n,) N m of the push through Jacobian (6, n): Gamma J^T F_ext, eq. (30)."""
-    return push.joint_mask * (jac_world.T @ external_wrench(push, t))
+    return push.joint_mask * mtv(jac_world, external_wrench(push, t))

@@ -28,6 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._algebra import dot as _dot
+from ._algebra import mtv as _mtv
+from ._algebra import mv as _mv
+from ._algebra import spd_solve as _spd_solve
+
 __all__ = [
     "Arm",
     "ArmTerms",
@@ -203,22 +208,52 @@ def _check_arm(arm, fn: str) -> None:
         )
 
 
+def _masked_sum(mask, x):
+    """sum_k mask[i, k] x[k] for mask (n, n) and x (n, 3) -> (n, 3)."""
+    return jnp.sum(mask[:, :, None] * x[None, :, :], axis=1)
+
+
+def _lower(n, dtype, strict=False):
+    """(n, n) mask of k <= i (or k < i): the joints that move frame/link i."""
+    i, k = jnp.arange(n)[:, None], jnp.arange(n)[None, :]
+    return ((k < i) if strict else (k <= i)).astype(dtype)
+
+
+def _homogeneous(R, p):
+    """(..., 4, 4) pose from rotation (..., 3, 3) and translation (..., 3)."""
+    top = jnp.concatenate([R, p[..., :, None]], axis=-1)
+    bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], R.dtype), top.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], axis=-2)
+
+
 # --------------------------------------------------------------------------- kinematics
 
 
-def _dh(theta, d, a, alpha):
-    """Standard DH transform Rz(theta) Tz(d) Tx(a) Rx(alpha), (4, 4)."""
-    ct, st = jnp.cos(theta), jnp.sin(theta)
-    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
-    zero, one = jnp.zeros_like(ct), jnp.ones_like(ct)
-    return jnp.stack(
-        [
-            jnp.stack([ct, -st * ca, st * sa, a * ct]),
-            jnp.stack([st, ct * ca, -ct * sa, a * st]),
-            jnp.stack([zero, sa, ca, d * one]),
-            jnp.stack([zero, zero, zero, one]),
-        ]
-    )
+def _chain(arm: Arm, q):
+    """Rotations (n+1, 3, 3) and origins (n+1, 3) of frames 0..n in the base frame.
+
+    T_i = T_{i-1} Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i), composed column by column.
+    """
+    dt = q.dtype
+    R = jnp.eye(3, dtype=dt)
+    p = jnp.zeros(3, dt)
+    rotations, origins = [R], [p]
+    ca, sa = jnp.cos(arm.alpha).astype(dt), jnp.sin(arm.alpha).astype(dt)
+    for i in range(arm.n):  # static loop over links, unrolled at trace time
+        theta = q[i] + arm.offset[i].astype(dt)
+        ct, st = jnp.cos(theta), jnp.sin(theta)
+        x = R[:, 0] * ct + R[:, 1] * st  # R Rz(theta)
+        y = R[:, 1] * ct - R[:, 0] * st
+        z = R[:, 2]
+        p = p + arm.a[i].astype(dt) * x + arm.d[i].astype(dt) * z  # Tz(d) Tx(a)
+        R = jnp.stack([x, y * ca[i] + z * sa[i], z * ca[i] - y * sa[i]], axis=1)  # Rx(alpha)
+        rotations.append(R)
+        origins.append(p)
+    return jnp.stack(rotations), jnp.stack(origins)
+
+
+def _frames(arm: Arm, q):
+    return _homogeneous(*_chain(arm, q))
 
 
 def link_frames(arm: Arm, q) -> jax.Array:
@@ -228,14 +263,11 @@ def link_frames(arm: Arm, q) -> jax.Array:
     return _frames(arm, q)
 
 
-def _frames(arm: Arm, q):
-    dtype = q.dtype
-    T = jnp.eye(4, dtype=dtype)
-    out = [T]
-    for i in range(arm.n):  # static loop over links, unrolled at trace time
-        T = T @ _dh(q[i] + arm.offset[i], arm.d[i], arm.a[i], arm.alpha[i]).astype(dtype)
-        out.append(T)
-    return jnp.stack(out)
+def _point_jacobian(z, o, p, upto: int):
+    n = z.shape[0]
+    mask = (jnp.arange(n) < upto).astype(z.dtype)[:, None]
+    jv = jnp.cross(z, p[None, :] - o) * mask
+    return jnp.concatenate([jv.T, (z * mask).T], axis=0)
 
 
 def point_jacobian(frames, p, upto: int) -> jax.Array:
@@ -244,13 +276,7 @@ def point_jacobian(frames, p, upto: int) -> jax.Array:
     ``frames`` is the (n+1, 4, 4) output of :func:`link_frames`; columns of joints beyond
     ``upto`` are zero.
     """
-    n = frames.shape[0] - 1
-    z = frames[:-1, :3, 2]  # (n, 3) joint axes z_{j-1}
-    o = frames[:-1, :3, 3]  # (n, 3) joint origins o_{j-1}
-    mask = (jnp.arange(n) < upto).astype(frames.dtype)[:, None]
-    jv = jnp.cross(z, p[None, :] - o) * mask
-    jw = z * mask
-    return jnp.concatenate([jv.T, jw.T], axis=0)
+    return _point_jacobian(frames[:-1, :3, 2], frames[:-1, :3, 3], p, upto)
 
 
 class _Links(NamedTuple):
@@ -265,36 +291,36 @@ class _Links(NamedTuple):
     mass: jax.Array  # (n,) link masses
 
 
-def _links(arm: Arm, frames) -> _Links:
-    n = arm.n
-    dt = frames.dtype
-    R = frames[1:, :3, :3]
-    pc = jnp.einsum("lij,lj->li", R, arm.com.astype(dt)) + frames[1:, :3, 3]  # (n, 3)
-    z = frames[:-1, :3, 2]
-    o = frames[:-1, :3, 3]
-    mask = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(dt)  # joint j <= link l
-    jv = jnp.cross(z[None, :, :], pc[:, None, :] - o[None, :, :]) * mask[..., None]
-    jw = z[None, :, :] * mask[..., None]
-    inertia = jnp.einsum("lij,ljk,lmk->lim", R, arm.inertia.astype(dt), R)  # R I R^T
+def _links(arm: Arm, rotations, origins) -> _Links:
+    dt = rotations.dtype
+    R = rotations[1:]
+    pc = _mv(R, arm.com.astype(dt)) + origins[1:]  # (n, 3)
+    z, o = rotations[:-1, :, 2], origins[:-1]
+    mask = _lower(arm.n, dt)[..., None]  # [l, j]: joint j moves link l
+    jv = jnp.cross(z[None, :, :], pc[:, None, :] - o[None, :, :]) * mask
+    jw = z[None, :, :] * mask
+    RI = jnp.sum(R[:, :, :, None] * arm.inertia.astype(dt)[:, None, :, :], axis=-2)
+    inertia = jnp.sum(RI[:, :, None, :] * R[:, None, :, :], axis=-1)  # R I R^T
     return _Links(z, o, pc, jv, jw, inertia, arm.mass.astype(dt))
 
 
 def _mass_and_gravity(arm: Arm, links: _Links):
     dt = links.jv.dtype
-    M = jnp.einsum("l,ljk,lmk->jm", links.mass, links.jv, links.jv)
-    M = M + jnp.einsum("ljk,lkp,lmp->jm", links.jw, links.inertia, links.jw)
+    m, jv, jw = links.mass, links.jv, links.jw
+    M = jnp.sum(m[:, None, None] * _dot(jv[:, :, None, :], jv[:, None, :, :]), axis=0)
+    Iw = _mv(links.inertia[:, None, :, :], jw)  # (l, j, 3): I_l Jw_lj
+    M = M + jnp.sum(_dot(Iw[:, :, None, :], jw[:, None, :, :]), axis=0)
     M = M + jnp.diag(arm.armature.astype(dt))
-    G = -jnp.einsum("l,ljk,k->j", links.mass, links.jv, arm.gravity.astype(dt))
+    G = -jnp.sum(m[:, None] * _dot(jv, arm.gravity.astype(dt)), axis=0)
     return M, G
 
 
 def _axis_rates(z, o, w):
     """Rates of the joint axes and origins at joint speeds w: (z_j w_j, dz_j/dt, do_j/dt)."""
-    n = z.shape[0]
-    strict = (jnp.arange(n)[None, :] < jnp.arange(n)[:, None]).astype(w.dtype)  # [j, k]: k < j
+    strict = _lower(z.shape[0], w.dtype, strict=True)  # [j, k]: joint k moves frame j
     zw = z * w[:, None]
-    zdot = jnp.cross(strict @ zw, z)  # the frame carrying z_j turns with joints k < j
-    odot = jnp.einsum("jk,jkc->jc", strict, jnp.cross(zw[None, :, :], o[:, None, :] - o[None]))
+    zdot = jnp.cross(_masked_sum(strict, zw), z)  # the frame carrying z_j turns with k < j
+    odot = jnp.sum(strict[:, :, None] * jnp.cross(zw[None, :, :], o[:, None, :] - o[None]), 1)
     return zw, zdot, odot
 
 
@@ -306,19 +332,17 @@ def _velocity_product(links: _Links, w):
     form from the joint axes (no autodiff, no recursion).
     """
     z, o, pc = links.z, links.o, links.com
-    n = z.shape[0]
-    incl = (jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]).astype(w.dtype)  # [l, j]: j <= l
+    incl = _lower(z.shape[0], w.dtype)  # [l, j]: joint j moves link l
     zw, zdot, odot = _axis_rates(z, o, w)
-    omega = incl @ zw  # angular velocity of each link
-    pdot = jnp.einsum("lk,lkc->lc", incl, jnp.cross(zw[None, :, :], pc[:, None, :] - o[None]))
+    omega = _masked_sum(incl, zw)  # angular velocity of each link
     r = pc[:, None, :] - o[None, :, :]  # (l, j, 3)
+    pdot = jnp.sum(incl[:, :, None] * jnp.cross(zw[None, :, :], r), axis=1)
     jvdot = jnp.cross(zdot[None], r) + jnp.cross(z[None], pdot[:, None, :] - odot[None])
-    acc = jnp.einsum("lj,ljc->lc", incl * w[None, :], jvdot)  # Jvdot_l w
-    alpha = incl @ (zdot * w[:, None])  # Jwdot_l w
+    acc = jnp.sum((incl * w[None, :])[:, :, None] * jvdot, axis=1)  # Jvdot_l w
+    alpha = _masked_sum(incl, zdot * w[:, None])  # Jwdot_l w
     force = links.mass[:, None] * acc
-    i_omega = jnp.einsum("lij,lj->li", links.inertia, omega)
-    moment = jnp.einsum("lij,lj->li", links.inertia, alpha) + jnp.cross(omega, i_omega)
-    return jnp.einsum("ljk,lk->j", links.jv, force) + jnp.einsum("ljk,lk->j", links.jw, moment)
+    moment = _mv(links.inertia, alpha) + jnp.cross(omega, _mv(links.inertia, omega))
+    return jnp.sum(_dot(links.jv, force[:, None, :]) + _dot(links.jw, moment[:, None, :]), 0)
 
 
 def rotation_error(R, R_ref) -> jax.Array:
@@ -327,19 +351,21 @@ def rotation_error(R, R_ref) -> jax.Array:
     vee of the skew part of R R_ref^T: the rotation vector for small errors, consistent with
     the angular rows of the geometric Jacobian.
     """
-    A = R @ R_ref.T
+    A = jnp.sum(R[:, None, :] * R_ref[None, :, :], axis=-1)  # R R_ref^T
     return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+
+
+def _jacobian_rate_times(z, o, p, w):
+    zw, zdot, odot = _axis_rates(z, o, w)
+    pdot = jnp.sum(jnp.cross(zw, p[None, :] - o), axis=0)
+    jvdot = jnp.cross(zdot, p[None, :] - o) + jnp.cross(z, pdot[None, :] - odot)
+    return jnp.concatenate([_mtv(jvdot, w), _mtv(zdot, w)])
 
 
 def jacobian_rate_times(frames, w) -> jax.Array:
     """Jdot(q, w) w (6,) of the end-effector Jacobian: the bias acceleration [m/s^2; rad/s^2]
     at joint speeds w, from the (n+1, 4, 4) frames of :func:`link_frames`."""
-    z, o = frames[:-1, :3, 2], frames[:-1, :3, 3]
-    p = frames[-1, :3, 3]
-    zw, zdot, odot = _axis_rates(z, o, w)
-    pdot = jnp.sum(jnp.cross(zw, p[None, :] - o), axis=0)
-    jvdot = jnp.cross(zdot, p[None, :] - o) + jnp.cross(z, pdot[None, :] - odot)
-    return jnp.concatenate([w @ jvdot, w @ zdot])
+    return _jacobian_rate_times(frames[:-1, :3, 2], frames[:-1, :3, 3], frames[-1, :3, 3], w)
 
 
 def _coriolis_times(links: _Links, qd, v):
@@ -351,8 +377,8 @@ def _coriolis_times(links: _Links, qd, v):
     return 0.5 * (h[0] - h[1] - h[2])
 
 
-def _ee_jacobian(frames):
-    return point_jacobian(frames, frames[-1, :3, 3], frames.shape[0] - 1)
+def _ee_jacobian(rotations, origins):
+    return _point_jacobian(rotations[:-1, :, 2], origins[:-1], origins[-1], rotations.shape[0] - 1)
 
 
 # --------------------------------------------------------------------------- public API
@@ -362,28 +388,29 @@ def fkine(arm: Arm, q) -> jax.Array:
     """Pose (4, 4) of the end-effector (last DH) frame in the base frame; q in rad, shape (n,)."""
     _check_arm(arm, "fkine")
     q = _as_vector("q", "fkine", q, arm.n)
-    return _frames(arm, q)[-1]
+    R, p = _chain(arm, q)
+    return _homogeneous(R[-1], p[-1])
 
 
 def jacobian(arm: Arm, q) -> jax.Array:
     """Geometric Jacobian (6, n) in the base frame, rows [v (m/s); omega (rad/s)] per rad/s."""
     _check_arm(arm, "jacobian")
     q = _as_vector("q", "jacobian", q, arm.n)
-    return _ee_jacobian(_frames(arm, q))
+    return _ee_jacobian(*_chain(arm, q))
 
 
 def mass_matrix(arm: Arm, q) -> jax.Array:
     """Joint-space inertia matrix M(q), (n, n), kg m^2, including armature Jm G^2."""
     _check_arm(arm, "mass_matrix")
     q = _as_vector("q", "mass_matrix", q, arm.n)
-    return _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[0]
+    return _mass_and_gravity(arm, _links(arm, *_chain(arm, q)))[0]
 
 
 def gravity_torque(arm: Arm, q) -> jax.Array:
     """Joint torque (n,), N m, that holds the arm still against ``arm.gravity``."""
     _check_arm(arm, "gravity_torque")
     q = _as_vector("q", "gravity_torque", q, arm.n)
-    return _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[1]
+    return _mass_and_gravity(arm, _links(arm, *_chain(arm, q)))[1]
 
 
 def _christoffel(dM, qd):
@@ -397,7 +424,7 @@ def _christoffel(dM, qd):
 
 def _mass_jacobian(arm: Arm, q):
     """dM (n, n, n) with dM[i, j, k] = dM_ij/dq_k, by forward-mode autodiff."""
-    return jax.jacfwd(lambda q: _mass_and_gravity(arm, _links(arm, _frames(arm, q)))[0])(q)
+    return jax.jacfwd(lambda q: _mass_and_gravity(arm, _links(arm, *_chain(arm, q)))[0])(q)
 
 
 def coriolis_matrix(arm: Arm, q, qd) -> jax.Array:
@@ -434,7 +461,7 @@ def inverse_dynamics(arm: Arm, q, qd, qdd) -> jax.Array:
     q = _as_vector("q", "inverse_dynamics", q, arm.n)
     qd = _as_vector("qd", "inverse_dynamics", qd, arm.n)
     qdd = _as_vector("qdd", "inverse_dynamics", qdd, arm.n)
-    links = _links(arm, _frames(arm, q))
+    links = _links(arm, *_chain(arm, q))
     M, G = _mass_and_gravity(arm, links)
     return M @ qdd + _velocity_product(links, qd) + G + _friction(arm, qd)
 
@@ -445,33 +472,40 @@ def forward_dynamics(arm: Arm, q, qd, tau) -> jax.Array:
     q = _as_vector("q", "forward_dynamics", q, arm.n)
     qd = _as_vector("qd", "forward_dynamics", qd, arm.n)
     tau = _as_vector("tau", "forward_dynamics", tau, arm.n)
-    links = _links(arm, _frames(arm, q))
+    links = _links(arm, *_chain(arm, q))
     M, G = _mass_and_gravity(arm, links)
     bias = _velocity_product(links, qd) + G + _friction(arm, qd)
-    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), tau - bias)
+    return _spd_solve(M, tau - bias)
 
 
 class ArmTerms(NamedTuple):
     """Everything one control/physics step needs at a configuration q, from one kinematic pass.
 
     Attributes:
-        frames: (n+1, 4, 4) link frames in the base frame (frames[-1] is the end-effector pose).
+        rotations: (n+1, 3, 3) orientations of frames 0..n in the base frame.
+        origins: (n+1, 3) origins of frames 0..n, m (origins[-1] is the end-effector position).
         jacobian: (6, n) end-effector geometric Jacobian, base frame.
         mass: (n, n) mass matrix M(q), kg m^2.
         gravity: (n,) gravity-holding torque G(q), N m.
         links: per-link geometry (axes, centres of mass, link Jacobians, inertias).
     """
 
-    frames: jax.Array
+    rotations: jax.Array
+    origins: jax.Array
     jacobian: jax.Array
     mass: jax.Array
     gravity: jax.Array
     links: _Links
 
     @property
+    def frames(self) -> jax.Array:
+        """(n+1, 4, 4) homogeneous poses of frames 0..n."""
+        return _homogeneous(self.rotations, self.origins)
+
+    @property
     def pose(self) -> jax.Array:
         """(4, 4) end-effector pose in the base frame."""
-        return self.frames[-1]
+        return _homogeneous(self.rotations[..., -1, :, :], self.origins[..., -1, :])
 
     def velocity_product(self, qd) -> jax.Array:
         """C(q, qd) qd (n,), N m."""
@@ -487,6 +521,10 @@ class ArmTerms(NamedTuple):
         eye = jnp.eye(n, dtype=qd.dtype)
         return jax.vmap(lambda e: self.coriolis_times(qd, e), out_axes=1)(eye)
 
+    def point_jacobian(self, link: int) -> jax.Array:
+        """(6, n) geometric Jacobian of the origin of frame ``link`` (e.g. 2: the elbow)."""
+        return _point_jacobian(self.links.z, self.links.o, self.origins[link], link)
+
 
 def arm_terms(arm: Arm, q) -> ArmTerms:
     """Pose, Jacobian, M and G at q (n,) from one fused forward-kinematics pass.
@@ -497,7 +535,8 @@ def arm_terms(arm: Arm, q) -> ArmTerms:
     """
     _check_arm(arm, "arm_terms")
     q = _as_vector("q", "arm_terms", q, arm.n)
-    frames = _frames(arm, q)
-    links = _links(arm, frames)
+    R, p = _chain(arm, q)
+    links = _links(arm, R, p)
     M, G = _mass_and_gravity(arm, links)
-    return ArmTerms(frames=frames, jacobian=_ee_jacobian(frames), mass=M, gravity=G, links=links)
+    return ArmTerms(rotations=R, origins=p, jacobian=_ee_jacobian(R, p), mass=M, gravity=G,
+                    links=links)

@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 
 from . import control, metrics, robot, trajectory
+from ._algebra import mv as _mv
+from ._algebra import spd_solve
 from ._tree import is_concrete
 from .disturbance import external_torque, internal_forces
 from .payload import BallState, hand_forces
@@ -124,14 +126,14 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h, cor
 
     ``coriolis`` (2, n) = C(q, qd) qd when the caller has it already (first substep)."""
     J = terms.jacobian  # (2, 6, n), world = base orientation
-    x = su.bases + terms.frames[:, -1, :3, 3]
-    v = jnp.einsum("aij,aj->ai", J[:, :3, :], qd)
+    x = su.bases + terms.origins[:, -1]
+    v = _mv(J[:, :3, :], qd)
     f_left, f_right, ball_acc = hand_forces(sc.ball, ball, x[0], x[1], v[0], v[1], su.axis)
     vib_left, vib_right = internal_forces(sc.vibration, t, su.axis)  # eqs. (24)-(25)
     f_hand = jnp.stack([f_left + vib_left, f_right + vib_right])
-    tau_hand = jnp.einsum("aij,ai->aj", J[:, :3, :], f_hand)  # J^T F, f in eq. (6)
+    tau_hand = jnp.sum(J[:, :3, :] * f_hand[:, :, None], axis=1)  # J^T F, f in eq. (6)
     if sc.push.point == "elbow":
-        j_push = jax.vmap(lambda fr: robot.point_jacobian(fr, fr[2, :3, 3], 2))(terms.frames)
+        j_push = jax.vmap(lambda tm: tm.point_jacobian(2))(terms)
     else:
         j_push = J
     tau_ext = jax.vmap(external_torque, in_axes=(None, None, 0))(sc.push, t, j_push)  # eq. (30)
@@ -139,9 +141,7 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h, cor
         coriolis = jax.vmap(robot.ArmTerms.velocity_product)(terms, qd)
     friction = jax.vmap(robot.friction_torque, in_axes=(None, 0))(sc.arm, qd)
     rhs = tau_u + tau_hand + tau_ext - coriolis - terms.gravity - friction  # eq. (6)
-    qdd = jax.vmap(lambda M, r: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), r))(
-        terms.mass, rhs
-    )
+    qdd = spd_solve(terms.mass, rhs)
     qd_new = qd + h * qdd
     q_new = q + h * qd_new
     bv = ball.velocity + h * ball_acc
@@ -161,9 +161,9 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
         sc.trajectory, su.x0, t
     )
     xd_ref = jnp.concatenate([v_ref, jnp.zeros_like(v_ref)], axis=-1)
-    x = su.bases + terms.frames[:, -1, :3, 3]
-    R = terms.frames[:, -1, :3, :3]
-    xd = jnp.einsum("aij,aj->ai", terms.jacobian, state.qd)
+    x = su.bases + terms.origins[:, -1]
+    R = terms.rotations[:, -1]
+    xd = _mv(terms.jacobian, state.qd)
     err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
         sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, su.R0, xd_ref
     )
@@ -191,7 +191,7 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     q_new, qd_new, ball_new, terms_new = carry
 
     # failure detection (after the physics of this period)
-    x_new = su.bases + terms_new.frames[:, -1, :3, 3]
+    x_new = su.bases + terms_new.origins[:, -1]
     distance_new = jnp.linalg.norm(x_new[1] - x_new[0])
     finite = jnp.all(jnp.isfinite(q_new)) & jnp.all(jnp.isfinite(qd_new))
     finite &= jnp.all(jnp.isfinite(ball_new.position)) & jnp.all(jnp.isfinite(ball_new.velocity))

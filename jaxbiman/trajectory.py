@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import robot
+from ._algebra import cho_solve, cholesky, mtv
 
 __all__ = [
     "MinimumJerk",
@@ -106,33 +107,34 @@ def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int)
     integrates q* with a second-order Taylor step, qd* dt + qdd* dt^2 / 2, and removes the
     integration drift with one Newton step on the pose error (closed-loop inverse kinematics),
     so fkine(q*) follows X* to round-off for the whole horizon. qdd* = J^-1 (Xddot* - Jdot qd*).
-    One kinematic pass and one LU factorisation per step. ``base_rotation`` (3, 3) maps the
+    One kinematic pass and one Cholesky factorisation per step. ``base_rotation`` (3, 3) maps the
     arm's base frame to the world frame.
 
     Returns:
         :class:`JointReference` sampled at t_k = k dt, k = 0..n_steps-1.
     """
     dtype = q0.dtype
-    frames0 = robot.link_frames(arm, q0)
-    p0, R0 = frames0[-1, :3, 3], frames0[-1, :3, :3]
+    terms0 = robot.arm_terms(arm, q0)
+    p0, R0 = terms0.origins[-1], terms0.rotations[-1]
     Rb = jnp.asarray(base_rotation, dtype)
     zeros = jnp.zeros(3, dtype)
 
     def step(q_pred, k):
         t = k * dt
         p_ref, v, a = task_reference(traj, zeros, t)  # world-frame displacement from start
-        frames = robot.link_frames(arm, q_pred)
-        J = robot.point_jacobian(frames, frames[-1, :3, 3], arm.n)
-        R = frames[-1, :3, :3]
-        pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - frames[-1, :3, 3],
+        R_all, p_all = robot._chain(arm, q_pred)
+        z, o, p_ee = R_all[:-1, :, 2], p_all[:-1], p_all[-1]
+        J = robot._point_jacobian(z, o, p_ee, arm.n)
+        R = R_all[-1]
+        pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee,
                                     -robot.rotation_error(R, R0)])
-        lu = jax.scipy.linalg.lu_factor(J)
-        rhs = jnp.stack([pose_err, jnp.concatenate([Rb.T @ v, zeros])], axis=1)
-        sol = jax.scipy.linalg.lu_solve(lu, rhs)
-        q = q_pred + sol[:, 0]  # Newton correction of the drift
-        qd = sol[:, 1]  # eq. (11)
+        # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
+        factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
+        solve = lambda x: cho_solve(factor, mtv(J, x))
+        q = q_pred + solve(pose_err)  # Newton correction of the drift
+        qd = solve(jnp.concatenate([Rb.T @ v, zeros]))  # eq. (11)
         xdd = jnp.concatenate([Rb.T @ a, zeros])
-        qdd = jax.scipy.linalg.lu_solve(lu, xdd - robot.jacobian_rate_times(frames, qd))  # (12)
+        qdd = solve(xdd - robot._jacobian_rate_times(z, o, p_ee, qd))  # eq. (12)
         return q + dt * qd + 0.5 * dt**2 * qdd, (q, qd, qdd)
 
     _, (q, qd, qdd) = jax.lax.scan(step, jnp.asarray(q0, dtype), jnp.arange(n_steps, dtype=dtype))
