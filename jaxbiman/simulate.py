@@ -1,9 +1,9 @@
 """The engine: state, one control step for both arms and the ball, and the ``lax.scan`` rollout.
 
 Timing: the controller runs every ``control_dt`` and its torque is held (zero-order hold) over
-``substeps`` physics steps of semi-implicit Euler. The kinematics and dynamics at the state
-reached by the last physics step are carried to the next control step, so each physics step
-costs exactly one fused kinematics pass (:func:`jaxbiman.robot.arm_terms`) per arm.
+``substeps`` physics steps of semi-implicit Euler. Each physics step costs one fused kinematics
+pass (:func:`jaxbiman.robot.arm_terms`) per arm, shared with the controller on the first
+substep; the state carries only what cannot be derived (q, qd, ball, adapted terms).
 
 Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
 *unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
@@ -42,7 +42,6 @@ class SimState(NamedTuple):
     qd: jax.Array  # (2, n) rad/s
     ball: BallState
     control: control.ControllerState  # leaves with leading axis 2
-    terms: robot.ArmTerms  # kinematics/dynamics at q, leading axis 2
     alive: jax.Array  # () bool
     failure: jax.Array  # () int32, see FAILURE_NAMES
     failure_time: jax.Array  # () s, nan while alive
@@ -107,24 +106,29 @@ def initial_state(sc: Scenario) -> SimState:
     n = sc.arm.n
     ctrl0 = control.init(n, dtype)
     ctrl0 = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), ctrl0)
-    terms = jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, sc.q0)
     ball = BallState(0.5 * (su.x0[0] + su.x0[1]), jnp.zeros(3, dtype))
     return SimState(
         q=jnp.asarray(sc.q0, dtype),
         qd=jnp.zeros_like(sc.q0, dtype),
         ball=ball,
         control=ctrl0,
-        terms=terms,
         alive=jnp.array(True),
         failure=jnp.array(0, jnp.int32),
         failure_time=jnp.array(jnp.nan, dtype),
     )
 
 
-def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h, coriolis=None):
+def _terms(sc: Scenario, q):
+    return jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, q)
+
+
+def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None, coriolis=None):
     """One semi-implicit Euler step of both arms and the ball under held torques tau_u.
 
-    ``coriolis`` (2, n) = C(q, qd) qd when the caller has it already (first substep)."""
+    ``terms`` (kinematics at q) and ``coriolis`` (2, n) = C(q, qd) qd are passed when the
+    caller has them already (the first substep shares the controller's)."""
+    if terms is None:
+        terms = _terms(sc, q)
     J = terms.jacobian  # (2, 6, n), world = base orientation
     x = su.bases + terms.origins[:, -1]
     v = _mv(J[:, :3, :], qd)
@@ -146,8 +150,7 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, terms, tau_u, t, h, cor
     q_new = q + h * qd_new
     bv = ball.velocity + h * ball_acc
     ball_new = BallState(ball.position + h * bv, bv)
-    terms_new = jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, q_new)
-    return q_new, qd_new, ball_new, terms_new, f_hand
+    return q_new, qd_new, ball_new, f_hand
 
 
 def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
@@ -155,7 +158,7 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     k, ref = xs
     dt = sc.control_dt
     t = k * dt
-    terms = state.terms
+    terms = _terms(sc, state.q)
     # task reference, eqs. (9), (13): every hand follows its start pose plus the same path
     x_ref, v_ref, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(
         sc.trajectory, su.x0, t
@@ -178,20 +181,19 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
 
     h = dt / sc.substeps
 
-    def sub(carry, j, coriolis=None):
-        q, qd, ball, tm = carry
-        *new, f_hand = _physics_step(sc, su, q, qd, ball, tm, torques.total, t + j * h, h,
+    def sub(carry, j, terms=None, coriolis=None):
+        *new, f_hand = _physics_step(sc, su, *carry, torques.total, t + j * h, h, terms,
                                      coriolis)
         return tuple(new), f_hand
 
-    carry, f_hand_now = sub((state.q, state.qd, state.ball, terms), 0, vp[:, 1])
+    carry, f_hand_now = sub((state.q, state.qd, state.ball), 0, terms, vp[:, 1])
     if sc.substeps > 1:
         steps = jnp.arange(1, sc.substeps, dtype=state.q.dtype)
         carry, _ = jax.lax.scan(sub, carry, steps)
-    q_new, qd_new, ball_new, terms_new = carry
+    q_new, qd_new, ball_new = carry
 
-    # failure detection (after the physics of this period)
-    x_new = su.bases + terms_new.origins[:, -1]
+    # failure detection (after the physics of this period; hand positions by forward kinematics)
+    x_new = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
     distance_new = jnp.linalg.norm(x_new[1] - x_new[0])
     finite = jnp.all(jnp.isfinite(q_new)) & jnp.all(jnp.isfinite(qd_new))
     finite &= jnp.all(jnp.isfinite(ball_new.position)) & jnp.all(jnp.isfinite(ball_new.velocity))
@@ -203,8 +205,8 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     code = jnp.where(unstable, _UNSTABLE, _DROPPED).astype(jnp.int32)
     accept = state.alive & finite
 
-    candidate = (q_new, qd_new, ball_new, ctrl_new, terms_new)
-    old = (state.q, state.qd, state.ball, state.control, state.terms)
+    candidate = (q_new, qd_new, ball_new, ctrl_new)
+    old = (state.q, state.qd, state.ball, state.control)
     kept = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), candidate, old)
     new_state = SimState(
         *kept,
