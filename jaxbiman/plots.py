@@ -150,12 +150,16 @@ def fig_sweep(result: dict, x: str, y: str | None = None, metric: str = "rms_tra
         for xi, yi, v, k in zip(xs, ys, value, ok, strict=True):
             img[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = v
             fail[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = not k
-        mesh = ax.pcolormesh(ux, uy, img, shading="nearest", cmap="viridis")
+        # cells on the grid's index positions, labelled with the values (grids may be uneven)
+        mesh = ax.pcolormesh(np.arange(len(ux)), np.arange(len(uy)), img, shading="nearest",
+                             cmap="viridis")
         fig.colorbar(mesh, ax=ax, label=metric)
+        ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux])
+        ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy])
         fy, fx = np.nonzero(fail)
-        ax.plot(ux[fx], uy[fy], "rx", label="failed")
+        ax.plot(fx, fy, "rx", ms=9, label="failed")
         if fail.any():
-            ax.legend(loc="upper right")
+            ax.legend(loc="upper left", framealpha=0.8)
         ax.set_xlabel(x)
         ax.set_ylabel(y)
     ax.set_title(f"sweep: {metric}")
