@@ -42,6 +42,7 @@ class SimState(NamedTuple):
     qd: jax.Array  # (2, n) rad/s
     ball: BallState
     control: control.ControllerState  # leaves with leading axis 2
+    reference: jax.Array  # (2, n) joint reference q* predicted for this step, rad
     alive: jax.Array  # () bool
     failure: jax.Array  # () int32, see FAILURE_NAMES
     failure_time: jax.Array  # () s, nan while alive
@@ -86,6 +87,7 @@ class Log(NamedTuple):
 
 class _Setup(NamedTuple):
     bases: jax.Array  # (2, 3)
+    p0: jax.Array  # (2, 3) hand start positions, base frames
     x0: jax.Array  # (2, 3) hand start positions, world
     R0: jax.Array  # (2, 3, 3) hand start orientations
     axis: jax.Array  # (3,)
@@ -96,7 +98,8 @@ def _setup(sc: Scenario) -> _Setup:
     axis = jnp.asarray(_AXIS, dtype)
     bases = jnp.stack([sc.left_base, sc.left_base + sc.hand_distance * axis]).astype(dtype)
     poses = jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, sc.q0)
-    return _Setup(bases, bases + poses[:, :3, 3], poses[:, :3, :3], axis)
+    p0 = poses[:, :3, 3]
+    return _Setup(bases, p0, bases + p0, poses[:, :3, :3], axis)
 
 
 def initial_state(sc: Scenario) -> SimState:
@@ -112,6 +115,7 @@ def initial_state(sc: Scenario) -> SimState:
         qd=jnp.zeros_like(sc.q0, dtype),
         ball=ball,
         control=ctrl0,
+        reference=jnp.asarray(sc.q0, dtype),
         alive=jnp.array(True),
         failure=jnp.array(0, jnp.int32),
         failure_time=jnp.array(jnp.nan, dtype),
@@ -155,9 +159,13 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
 
 def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     """One control period: errors, adaptation, torques, physics, failure checks, log row."""
-    k, ref = xs
+    k = xs
     dt = sc.control_dt
     t = k * dt
+    eye = jnp.eye(3, dtype=state.q.dtype)
+    reference_next, ref = jax.vmap(
+        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None)
+    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, dt, state.reference, t)  # eqs. (11)-(12)
     terms = _terms(sc, state.q)
     # task reference, eqs. (9), (13): every hand follows its start pose plus the same path
     x_ref, v_ref, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(
@@ -210,6 +218,7 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
     kept = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), candidate, old)
     new_state = SimState(
         *kept,
+        reference=reference_next,
         alive=state.alive & ~(unstable | dropped),
         failure=jnp.where(failed_now, code, state.failure),
         failure_time=jnp.where(failed_now, t + dt, state.failure_time),
@@ -250,13 +259,7 @@ def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
 
 
 def _scan_inputs(sc: Scenario):
-    dtype = jnp.result_type(sc.q0)
-    eye = jnp.eye(3, dtype=dtype)
-    ref = jax.vmap(trajectory.joint_reference, in_axes=(None, None, 0, None, None, None))(
-        sc.arm, eye, sc.q0, sc.trajectory, sc.control_dt, sc.n_steps
-    )
-    ref = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), ref)  # (N, 2, n)
-    return jnp.arange(sc.n_steps, dtype=dtype), ref
+    return jnp.arange(sc.n_steps, dtype=jnp.result_type(sc.q0))
 
 
 def _rollout(sc: Scenario):

@@ -28,6 +28,7 @@ __all__ = [
     "phase",
     "task_reference",
     "joint_reference",
+    "joint_reference_step",
 ]
 
 PROFILES = ("out_and_back", "move_and_hold", "full_period")
@@ -100,42 +101,55 @@ class JointReference(NamedTuple):
     qdd: jax.Array
 
 
-def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int) -> JointReference:
-    """Joint reference from qd* = J^-1(q*) Xdot*(t), q* = integral of qd*, eqs. (11)-(12).
+def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pred, t):
+    """One step of the joint reference at time t s, eqs. (11)-(12).
 
-    Built from the reference alone (J at q*, PAPER_NOTES 9) inside ``lax.scan``: each step
-    integrates q* with a second-order Taylor step, qd* dt + qdd* dt^2 / 2, and removes the
-    integration drift with one Newton step on the pose error (closed-loop inverse kinematics),
-    so fkine(q*) follows X* to round-off for the whole horizon. qdd* = J^-1 (Xddot* - Jdot qd*).
-    One kinematic pass and one Cholesky factorisation per step. ``base_rotation`` (3, 3) maps the
-    arm's base frame to the world frame.
+    Args:
+        arm: the arm; base_rotation: (3, 3) base-to-world rotation.
+        start: ``(p0 (3,), R0 (3, 3))``, the hand's initial pose in the base frame.
+        traj: the task path; dt: control period, s.
+        q_pred: (n,) q* predicted for time t by the previous step (q0 at t = 0).
 
     Returns:
-        :class:`JointReference` sampled at t_k = k dt, k = 0..n_steps-1.
+        ``(q_pred_next, JointReference(q, qd, qdd))`` with (n,) rows at time t.
+
+    q* integrates qd* = J^-1(q*) Xdot* with a second-order Taylor step qd* dt + qdd* dt^2 / 2,
+    and each step removes the integration drift with one Newton step on the pose error (closed-loop
+    inverse kinematics), so fkine(q*) follows X* to round-off. qdd* = J^-1 (Xddot* - Jdot qd*).
+    Built from the reference alone (J at q*, PAPER_NOTES 9): one kinematic pass and one Cholesky
+    factorisation per step.
+    """
+    dtype = q_pred.dtype
+    p0, R0 = start
+    Rb = jnp.asarray(base_rotation, dtype)
+    zeros = jnp.zeros(3, dtype)
+    p_ref, v, a = task_reference(traj, zeros, t)  # world-frame displacement from the start
+    R_all, p_all = robot._chain(arm, q_pred)
+    z, o, p_ee = R_all[:-1, :, 2], p_all[:-1], p_all[-1]
+    J = robot._point_jacobian(z, o, p_ee, arm.n)
+    pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee, -robot.rotation_error(R_all[-1], R0)])
+    # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
+    factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
+    solve = lambda x: cho_solve(factor, mtv(J, x))
+    q = q_pred + solve(pose_err)  # Newton correction of the drift
+    qd = solve(jnp.concatenate([Rb.T @ v, zeros]))  # eq. (11)
+    xdd = jnp.concatenate([Rb.T @ a, zeros])
+    qdd = solve(xdd - robot._jacobian_rate_times(z, o, p_ee, qd))  # eq. (12)
+    return q + dt * qd + 0.5 * dt**2 * qdd, JointReference(q, qd, qdd)
+
+
+def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int) -> JointReference:
+    """Joint reference from qd* = J^-1(q*) Xdot*(t), q* = integral of qd*, eqs. (11)-(12),
+    by :func:`joint_reference_step` inside ``lax.scan``.
+
+    Returns:
+        :class:`JointReference` of (n_steps, n) arrays sampled at t_k = k dt.
     """
     dtype = q0.dtype
     terms0 = robot.arm_terms(arm, q0)
-    p0, R0 = terms0.origins[-1], terms0.rotations[-1]
-    Rb = jnp.asarray(base_rotation, dtype)
-    zeros = jnp.zeros(3, dtype)
+    start = (terms0.origins[-1], terms0.rotations[-1])
 
     def step(q_pred, k):
-        t = k * dt
-        p_ref, v, a = task_reference(traj, zeros, t)  # world-frame displacement from start
-        R_all, p_all = robot._chain(arm, q_pred)
-        z, o, p_ee = R_all[:-1, :, 2], p_all[:-1], p_all[-1]
-        J = robot._point_jacobian(z, o, p_ee, arm.n)
-        R = R_all[-1]
-        pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee,
-                                    -robot.rotation_error(R, R0)])
-        # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
-        factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
-        solve = lambda x: cho_solve(factor, mtv(J, x))
-        q = q_pred + solve(pose_err)  # Newton correction of the drift
-        qd = solve(jnp.concatenate([Rb.T @ v, zeros]))  # eq. (11)
-        xdd = jnp.concatenate([Rb.T @ a, zeros])
-        qdd = solve(xdd - robot._jacobian_rate_times(z, o, p_ee, qd))  # eq. (12)
-        return q + dt * qd + 0.5 * dt**2 * qdd, (q, qd, qdd)
+        return joint_reference_step(arm, base_rotation, start, traj, dt, q_pred, k * dt)
 
-    _, (q, qd, qdd) = jax.lax.scan(step, jnp.asarray(q0, dtype), jnp.arange(n_steps, dtype=dtype))
-    return JointReference(q, qd, qdd)
+    return jax.lax.scan(step, jnp.asarray(q0, dtype), jnp.arange(n_steps, dtype=dtype))[1]
