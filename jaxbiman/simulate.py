@@ -157,9 +157,8 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
     return q_new, qd_new, ball_new, f_hand
 
 
-def _control_step(sc: Scenario, su: _Setup, state: SimState, xs):
-    """One control period: errors, adaptation, torques, physics, failure checks, log row."""
-    k = xs
+def _control_step(sc: Scenario, su: _Setup, state: SimState, k):
+    """Control period k: reference, errors, adaptation, torques, physics, failure, log row."""
     dt = sc.control_dt
     t = k * dt
     eye = jnp.eye(3, dtype=state.q.dtype)
@@ -264,7 +263,7 @@ def _scan_inputs(sc: Scenario):
 
 def _rollout(sc: Scenario):
     su = _setup(sc)
-    final, log = jax.lax.scan(lambda s, xs: _control_step(sc, su, s, xs), initial_state(sc),
+    final, log = jax.lax.scan(lambda s, k: _control_step(sc, su, s, k), initial_state(sc),
                               _scan_inputs(sc))
     return final, log
 
@@ -274,9 +273,9 @@ def _evaluate(sc: Scenario, checkpoint: bool = False):
     (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory."""
     su = _setup(sc)
 
-    def body(carry, xs):
+    def body(carry, k):
         state, acc = carry
-        state, row = _control_step(sc, su, state, xs)
+        state, row = _control_step(sc, su, state, k)
         return (state, metrics.update(acc, row)), None
 
     if checkpoint:
