@@ -91,3 +91,28 @@ def test_cli_sweep_writes_results(tmp_path, capsys):
 def test_cli_axis_parse_errors():
     with pytest.raises(Exception, match="PATH=VALUES"):
         cli._parse_axis("vibration.amplitude")
+
+
+def test_reproduce_writes_figures_tables_and_json(tmp_path):
+    """The main job end to end on a short horizon (the claims are tested on the full one)."""
+    from jaxbiman.reproduce import run_reproduction
+
+    lines = []
+    doc = run_reproduction(tmp_path, progress=lines.append, n_steps=300)
+    for name in ("fig4_tracking.png", "fig5_task_adaptation.png", "fig7_tracking_error.png",
+                 "fig8_adaptation_compare.png", "fig9_joint_adaptation.png", "summary.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert set(on_disk["scenarios"]) == {"no_adaptation", "task_space", "task_space_external",
+                                         "hybrid_external"}
+    fields = {"completed", "failure", "failure_time_s", "rms_tracking_error",
+              "rms_position_error_m", "peak_stiffness_diag", "mean_abs_stiffness_diag",
+              "peak_damping_diag", "mean_abs_damping_diag", "effort", "adaptive_effort"}
+    for d in on_disk["scenarios"].values():
+        assert fields <= set(d)
+        assert np.shape(d["peak_stiffness_diag"]) == (2, 6)
+    assert on_disk["scenarios"]["no_adaptation"]["failure"] == "dropped"
+    assert on_disk["config"]["task_space"]["ball"]["radius"] == 0.25
+    assert on_disk["config"]["task_space"]["controller"]["task"]["form"] == "per_step"
+    assert doc["claims"][0]["holds"]
+    assert any(line.startswith("[4/4]") for line in lines)  # progress
