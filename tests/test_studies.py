@@ -116,3 +116,28 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path):
     assert on_disk["config"]["task_space"]["controller"]["task"]["form"] == "per_step"
     assert doc["claims"][0]["holds"]
     assert any(line.startswith("[4/4]") for line in lines)  # progress
+
+
+def test_sweep_shards_across_devices(tmp_path):
+    """Two (simulated) host devices: the chunk is split across them and the numbers agree."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import jax, numpy as np, json\n"
+        "from jaxbiman import run_sweep, paper_scenario\n"
+        "assert jax.device_count() == 2, jax.devices()\n"
+        "r = run_sweep(paper_scenario('task_space', n_steps=60),\n"
+        "              {'vibration.amplitude': [0.0, 5.0, 10.0]}, chunk=3)\n"
+        "print(json.dumps(r['rms_tracking_error'].tolist()))\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=600, check=True)
+    sharded = np.asarray(json.loads(out.stdout.strip().splitlines()[-1]))
+    local = sweep.run_sweep(paper_scenario("task_space", n_steps=60),
+                            {"vibration.amplitude": [0.0, 5.0, 10.0]}, chunk=3)
+    assert sharded.shape == (3, 2)
+    np.testing.assert_allclose(sharded, local["rms_tracking_error"], rtol=1e-10)
