@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Summary", "Accumulator", "init", "update", "finalize", "summarise", "to_json"]
+__all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "init", "update", "finalize", "summarise",
+           "to_json"]
 
 
 class Accumulator(NamedTuple):
@@ -170,7 +171,8 @@ def summarise(log) -> Summary:
     return _summarise(log)
 
 
-_FAILURES = {0: None, 1: "dropped", 2: "unstable"}
+#: failure codes in logs and summaries.
+FAILURE_NAMES = {0: None, 1: "dropped", 2: "unstable"}
 
 
 def to_json(summary: Summary) -> dict:
@@ -179,7 +181,7 @@ def to_json(summary: Summary) -> dict:
     for key in summary.keys():
         value = np.asarray(summary[key])
         if key == "failure":
-            out[key] = _FAILURES[int(value)]
+            out[key] = FAILURE_NAMES[int(value)]
         elif key == "completed":
             out[key] = bool(value)
         elif key == "failure_time_s":

@@ -2,7 +2,8 @@
 
 Source: ``roboticstoolbox.models.DH.Puma560`` (P. Corke and B. Armstrong-Helouvry, "A search for
 consensus among model parameters reported for the PUMA 560 robot", ICRA 1994), with the base
-height d1 = 26.45 in = 0.6718 m. Data only: the dynamics live in :mod:`jaxbiman.robot`.
+height d1 = 0.6718 m (the toolbox's 26.45 in = 0.67183 m, rounded as this project specifies).
+Data only: the dynamics live in :mod:`jaxbiman.robot`.
 """
 
 from __future__ import annotations

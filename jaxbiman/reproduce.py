@@ -59,8 +59,8 @@ def claims(s: dict) -> list[dict]:
              holds=te["completed"] and hy["completed"] and rms(hy) < rms(te)),
         dict(claim="(iii) hybrid adapted stiffness and damping are lower, 'by more than ten "
                    "times' (Fig. 8)",
-             measured=f"task/hybrid ratio, x-y-z mean: peak K {k_peak:.1f}x, peak D "
-                      f"{d_peak:.1f}x, time-mean K {k_mean:.1f}x, time-mean D {d_mean:.1f}x",
+             measured=f"task/hybrid ratio, x-y-z mean: peak K {k_peak:.2f}x, peak D "
+                      f"{d_peak:.2f}x, time-mean K {k_mean:.2f}x, time-mean D {d_mean:.2f}x",
              holds=k_peak > 1 and d_peak > 1,
              ten_times=min(k_peak, d_peak) > 10),
         dict(claim="(iv) hybrid control needs less effort than task space alone (Figs. 8-9)",

@@ -9,6 +9,7 @@ in plain Python before anything is traced, and works on batched leaves too.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import jax
 import jax.numpy as jnp
@@ -89,16 +90,6 @@ class Scenario:
     n_steps: int = dataclasses.field(default=4800, metadata=dict(static=True))
     substeps: int = dataclasses.field(default=1, metadata=dict(static=True))
 
-    @property
-    def physics_dt(self):
-        """Physics step, s."""
-        return self.control_dt / self.substeps
-
-    @property
-    def horizon(self) -> float:
-        """Simulated time, s."""
-        return float(np.max(np.asarray(self.control_dt))) * self.n_steps
-
     def replace(self, **changes) -> Scenario:
         """Copy with fields replaced; ``a__b=v`` sets nested field ``a.b`` (e.g.
         ``vibration__frequency=100.0``). Changing ``trajectory__duration`` or ``control_dt``
@@ -117,6 +108,9 @@ def _steps_for(sc: Scenario) -> int:
                      float(np.min(np.asarray(sc.control_dt)))))
 
 
+_STATIC = ("n_steps", "substeps")
+
+
 def get_path(tree, path: str):
     """Value of the nested field ``path`` ('a.b.c') of a dataclass pytree."""
     for part in path.split("."):
@@ -133,8 +127,10 @@ def set_path(tree, path: str, value):
         raise AttributeError(f"no field {head!r} in {type(tree).__name__} (path {path!r})")
     if rest:
         value = set_path(getattr(tree, head), rest, value)
-    elif not isinstance(value, (str, int)) or isinstance(value, bool):
-        value = jnp.asarray(value) if not dataclasses.is_dataclass(value) else value
+    elif isinstance(value, numbers.Integral) and not isinstance(value, bool) and head in _STATIC:
+        value = int(value)  # static sizes stay Python ints (n_steps, substeps)
+    elif not isinstance(value, str) and not dataclasses.is_dataclass(value):
+        value = jnp.asarray(value)
     return dataclasses.replace(tree, **{head: value})
 
 
@@ -191,9 +187,12 @@ def _require_shape(name, x, shape):
 
 def _validate_arm(arm: Arm):
     n = arm.d.shape[-1]
-    for name, shape in [("d", (n,)), ("a", (n,)), ("alpha", (n,)), ("mass", (n,)),
-                        ("com", (n, 3)), ("inertia", (n, 3, 3)), ("gravity", (3,))]:
+    for name, shape in [("d", (n,)), ("a", (n,)), ("alpha", (n,)), ("offset", (n,)),
+                        ("mass", (n,)), ("com", (n, 3)), ("inertia", (n, 3, 3)),
+                        ("gravity", (3,))]:
         _require_shape(f"Scenario.arm.{name}", getattr(arm, name), shape)
+        _require(f"Scenario.arm.{name}", getattr(arm, name), lambda v: np.abs(v) < 1e6,
+                 "finite, |value| < 1e6")
     _require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
     _require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
     eig = np.linalg.eigvalsh(_values(arm.inertia))
@@ -248,6 +247,8 @@ def validate(sc: Scenario) -> Scenario:
                          f"got {tr.profile!r}")
     _require("Scenario.trajectory.duration", tr.duration, lambda v: v > 0, "(0, inf) s")
     _require_shape("Scenario.trajectory.displacement", tr.displacement, (3,))
+    _require("Scenario.trajectory.displacement", tr.displacement, lambda v: np.abs(v) < 10,
+             "(-10, 10) m per axis")
     _require("Scenario.control_dt", sc.control_dt, lambda v: (v > 0) & (v <= 0.05), "(0, 0.05] s")
     if not isinstance(sc.n_steps, int) or sc.n_steps < 1:
         raise ValueError(f"Scenario.n_steps = {sc.n_steps!r} is out of range: allowed int >= 1")
@@ -267,7 +268,11 @@ def validate(sc: Scenario) -> Scenario:
                 f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
             )
     _require_shape("Scenario.push.direction", sc.push.direction, (6,))
+    _require("Scenario.push.direction", sc.push.direction, lambda v: np.abs(v) <= 1e3,
+             "finite, |value| <= 1e3")
     _require_shape("Scenario.push.joint_mask", sc.push.joint_mask, (n,))
+    _require("Scenario.push.joint_mask", sc.push.joint_mask, lambda v: (v >= 0) & (v <= 1),
+             "[0, 1] per joint")
     if sc.push.point not in ("end_effector", "elbow"):
         raise ValueError(f"Scenario.push.point must be 'end_effector' or 'elbow', "
                          f"got {sc.push.point!r}")

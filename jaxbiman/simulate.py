@@ -23,14 +23,13 @@ from ._algebra import mv as _mv
 from ._algebra import spd_solve
 from ._tree import is_concrete
 from .disturbance import external_torque, internal_forces
+from .metrics import FAILURE_NAMES
 from .payload import BallState, hand_forces
 from .scenarios import Scenario, validate
 
 __all__ = ["SimState", "Log", "FAILURE_NAMES", "initial_state", "rollout", "evaluate"]
 
-#: failure codes in logs and summaries.
-FAILURE_NAMES = {0: None, 1: "dropped", 2: "unstable"}
-_DROPPED, _UNSTABLE = 1, 2
+_DROPPED, _UNSTABLE = 1, 2  # codes of metrics.FAILURE_NAMES
 
 _AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
 

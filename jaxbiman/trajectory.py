@@ -94,7 +94,8 @@ def task_reference(traj: MinimumJerk, start, t):
 
 
 class JointReference(NamedTuple):
-    """Joint reference per control step: q* (N, n) rad, qd* (N, n) rad/s, qdd* (N, n) rad/s^2."""
+    """Joint reference q* rad, qd* rad/s, qdd* rad/s^2: (n,) rows from
+    :func:`joint_reference_step`, (N, n) series from :func:`joint_reference`."""
 
     q: jax.Array
     qd: jax.Array

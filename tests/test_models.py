@@ -199,3 +199,18 @@ def test_default_scenario_is_a_pytree_that_vmaps():
     leaves = jax.tree_util.tree_leaves(sc)
     assert all(hasattr(x, "shape") or isinstance(x, float) for x in leaves)
     assert sc.replace(vibration__amplitude=3.0).vibration.amplitude == 3.0
+
+
+def test_frame_helpers_agree_with_fkine_jacobian_and_autodiff():
+    arm = jb.puma560()
+    q, w = jnp.asarray(jb.QN) + 0.1, jnp.linspace(-1.0, 1.0, 6)
+    frames = jb.robot.link_frames(arm, q)
+    np.testing.assert_allclose(frames[-1], jb.fkine(arm, q), atol=1e-14)
+    J = jb.robot.point_jacobian(frames, frames[-1, :3, 3], 6)
+    np.testing.assert_allclose(J, jb.jacobian(arm, q), atol=1e-14)
+    _, jdot_w = jax.jvp(lambda q: jb.jacobian(arm, q), (q,), (w,))  # Jdot along w
+    np.testing.assert_allclose(jb.robot.jacobian_rate_times(frames, w), jdot_w @ w, atol=1e-12)
+    elbow = jb.arm_terms(arm, q).point_jacobian(2)
+    np.testing.assert_allclose(elbow[:3, :2], jax.jacfwd(
+        lambda q: jb.robot.link_frames(arm, q)[2, :3, 3])(q)[:, :2], atol=1e-12)
+    np.testing.assert_allclose(elbow[:, 2:], 0)

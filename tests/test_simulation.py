@@ -166,3 +166,12 @@ def test_rollout_validates_a_replaced_scenario():
                              ball=jb.payload.Ball(mass=0.0))
     with pytest.raises(ValueError, match="ball.mass"):
         simulate.rollout(sc)
+
+
+def test_non_finite_and_numpy_integer_overrides():
+    with pytest.raises(ValueError, match="trajectory.displacement"):
+        paper_scenario("task_space", trajectory__displacement=jnp.array([0.0, jnp.nan, 0.0]))
+    with pytest.raises(ValueError, match="arm.d"):
+        paper_scenario("task_space", arm__d=jnp.full(6, jnp.inf))
+    sc = paper_scenario("task_space", n_steps=np.int64(100))
+    assert sc.n_steps == 100 and isinstance(sc.n_steps, int)
