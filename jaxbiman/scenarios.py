@@ -129,6 +129,8 @@ def set_path(tree, path: str, value):
         value = set_path(getattr(tree, head), rest, value)
     elif isinstance(value, numbers.Integral) and not isinstance(value, bool) and head in _STATIC:
         value = int(value)  # static sizes stay Python ints (n_steps, substeps)
+    elif type(value) is int:
+        pass  # e.g. vmap in_axes trees built with set_path (see sweep.batched_scenario)
     elif not isinstance(value, str) and not dataclasses.is_dataclass(value):
         value = jnp.asarray(value)
     return dataclasses.replace(tree, **{head: value})
