@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import robot, simulate, trajectory
+from . import robot, simulate, sweep, trajectory
 from .puma560 import QN, puma560
 from .scenarios import paper_scenario, validate
 
@@ -46,7 +46,6 @@ __all__ = [
     "ct_reference",
     "ct_job_jax",
     "ct_job_pinocchio",
-    "batch_axes",
     "PIN_MISSING",
 ]
 
@@ -194,25 +193,15 @@ def _bench_rollout(cfg: _Config) -> dict:
 # --------------------------------------------------------------------------- 2. batches
 
 
-def batch_axes(batched, single):
-    """vmap ``in_axes`` for a scenario: 0 where a leaf has gained a leading axis, else None."""
-    return jax.tree_util.tree_map(
-        lambda b, s: 0 if np.ndim(b) > np.ndim(s) else None, batched, single
-    )
-
-
-def _batched_scenario(sc, size: int):
-    """``size`` copies of ``sc`` with vibration amplitudes spread over [0, 20] N."""
-    return sc.replace(vibration__amplitude=jnp.linspace(0.0, 20.0, size))
-
-
 def _bench_batch(cfg: _Config, progress) -> dict:
     sc = _paper(cfg.batch_steps)
     rows = []
     for size in cfg.batch_sizes:
         progress(f"  batch {size} x {sc.n_steps} steps")
-        batched = validate(_batched_scenario(sc, size))
-        fn = jax.jit(jax.vmap(simulate._evaluate, in_axes=(batch_axes(batched, sc),)))
+        batched, in_axes = sweep.batched_scenario(
+            sc, {"vibration.amplitude": np.linspace(0.0, 20.0, size)})
+        validate(batched)
+        fn = jax.jit(jax.vmap(simulate._evaluate, in_axes=(in_axes,)))
         compiled, compile_s = _compile(fn, batched)
         t = _timeit(compiled, batched, repeats=cfg.repeats, budget_s=cfg.budget_s)
         done = float(np.mean(np.asarray(compiled(batched).completed)))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxbiman as jb
-from jaxbiman import bench
+from jaxbiman import bench, sweep
 from jaxbiman.scenarios import paper_scenario
 
 TOL = 1e-10
@@ -50,8 +50,8 @@ def test_ct_job_pinocchio_matches_jax():
 
 def test_batch_axes_maps_only_the_batched_leaf():
     sc = paper_scenario("hybrid_external")
-    batched = bench._batched_scenario(sc, 3)
-    axes = jax.tree_util.tree_leaves(bench.batch_axes(batched, sc))
+    _, in_axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, 3)})
+    axes = jax.tree_util.tree_leaves(in_axes)
     assert axes == [0]
 
 
