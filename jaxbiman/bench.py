@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import robot, simulate, sweep, trajectory
+from ._algebra import mv, spd_solve
 from .puma560 import QN, puma560
 from .scenarios import paper_scenario, validate
 
@@ -519,9 +520,8 @@ def _ct_scan(arm, q0, ref, dt, kp, kd):
         q_ref, qd_ref, qdd_ref = r
         tm = robot.arm_terms(arm, q)
         c_ref = tm.coriolis_times(qd, qd_ref)  # C(q, qd) qd*, Christoffel C
-        tau = tm.mass @ qdd_ref + c_ref + tm.gravity - kp * (q - q_ref) - kd * (qd - qd_ref)
-        chol = jax.scipy.linalg.cho_factor(tm.mass)
-        qdd = jax.scipy.linalg.cho_solve(chol, tau - tm.velocity_product(qd) - tm.gravity)
+        tau = mv(tm.mass, qdd_ref) + c_ref + tm.gravity - kp * (q - q_ref) - kd * (qd - qd_ref)
+        qdd = spd_solve(tm.mass, tau - tm.velocity_product(qd) - tm.gravity)  # as the engine
         qd = qd + dt * qdd  # semi-implicit Euler
         return (q + dt * qd, qd), q
 
