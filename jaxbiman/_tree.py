@@ -26,3 +26,12 @@ def cast_floating(tree, dtype):
 def is_concrete(tree) -> bool:
     """True when no leaf of ``tree`` is a tracer (so values can be validated in Python)."""
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def is_vmapped(tree) -> bool:
+    """True when a leaf of ``tree`` is batched by an enclosing ``jax.vmap`` (the function was
+    called inside ``vmap``). JAX has no public predicate for this; the tracer's class name is
+    checked, so a JAX release that renames it makes this False (callers then take their
+    unbatched path: same numbers, slower)."""
+    return any(isinstance(x, jax.core.Tracer) and type(x).__name__ == "BatchTracer"
+               for x in jax.tree_util.tree_leaves(tree))

@@ -35,6 +35,7 @@ import numpy as np
 
 from . import robot, simulate, sweep, trajectory
 from ._algebra import mv, spd_solve
+from ._tree import cast_floating
 from .puma560 import QN, puma560
 from .scenarios import paper_scenario, validate
 
@@ -70,11 +71,14 @@ class _Config:
     dyn_batch: int
     dyn_scan: int  # calls per jitted scan in section 4
     pin_repeats: int
+    reference_sizes: tuple = (1, 256, 1024)  # batch sizes of the reference engine
+    multi_sizes: tuple = (1024, 4096)  # batch sizes on every core, float64 and float32
     pin_steps: int = int(round(CT_DURATION / CT_DT))  # steps of the section-5 job
 
 
-_QUICK = _Config(repeats=2, budget_s=5.0, batch_sizes=(1, 16, 64), batch_steps=200,
-                 grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2)
+_QUICK = _Config(repeats=2, budget_s=5.0, batch_sizes=(1, 256), batch_steps=100,
+                 grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2,
+                 reference_sizes=(256,), multi_sizes=(256,))
 _FULL = _Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
 
@@ -179,7 +183,11 @@ def _bench_rollout(cfg: _Config) -> dict:
     steps = sc.n_steps * sc.substeps
     out = {"scenario": "hybrid_external", "control_steps": sc.n_steps,
            "physics_steps": steps, "arms": 2}
-    for name, fn in (("evaluate", simulate._evaluate_jit), ("rollout", simulate._rollout_jit)):
+    paths = (("evaluate", partial(simulate.evaluate, engine="reference")),
+             ("rollout", partial(simulate.rollout, engine="reference")),
+             ("evaluate_fast", partial(simulate.evaluate, engine="fast")))
+    for name, path in paths:
+        fn = jax.jit(path)
         compiled, compile_s = _compile(fn, sc)
         t = _timeit(compiled, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
         out[name] = {"compile_s": compile_s, **t, "steps_per_s": steps / t["median_s"],
@@ -194,24 +202,73 @@ def _bench_rollout(cfg: _Config) -> dict:
 # --------------------------------------------------------------------------- 2. batches
 
 
-def _bench_batch(cfg: _Config, progress) -> dict:
-    sc = _paper(cfg.batch_steps)
+def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: int = 2,
+               budget_s: float = 10.0) -> list:
+    """Throughput of ``vmap(evaluate)`` over ``sizes`` conditions (vibration amplitude in
+    [0, 20] N) on every device of this process (the batch sharded over them, as sweeps do)."""
+    sc = _paper(steps)
+    if dtype == "float32":
+        sc = cast_floating(sc, jnp.float32)
+    devices = jax.devices()
+    sharding = None
+    if len(devices) > 1:
+        mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     rows = []
-    for size in cfg.batch_sizes:
-        progress(f"  batch {size} x {sc.n_steps} steps")
+    for size in sizes:
         batched, in_axes = sweep.batched_scenario(
-            sc, {"vibration.amplitude": np.linspace(0.0, 20.0, size)})
+            sc, {"vibration.amplitude": np.linspace(0.0, 20.0, size).astype(dtype)})
         validate(batched)
-        fn = jax.jit(jax.vmap(simulate._evaluate, in_axes=(in_axes,)))
+        if sharding is not None and size % len(devices) == 0:
+            batched = jax.tree_util.tree_map(
+                lambda x, a: x if a is None else jax.device_put(x, sharding), batched, in_axes,
+                is_leaf=lambda x: x is None)
+        fn = jax.jit(jax.vmap(partial(simulate.evaluate, engine=engine), in_axes=(in_axes,)))
         compiled, compile_s = _compile(fn, batched)
-        t = _timeit(compiled, batched, repeats=cfg.repeats, budget_s=cfg.budget_s)
+        t = _timeit(compiled, batched, repeats=repeats, budget_s=budget_s)
         done = float(np.mean(np.asarray(compiled(batched).completed)))
         total = size * sc.n_steps * sc.substeps
-        rows.append({"batch": size, "control_steps": sc.n_steps, "compile_s": compile_s, **t,
+        rows.append({"batch": size, "engine": engine, "dtype": dtype, "devices": len(devices),
+                     "control_steps": sc.n_steps, "compile_s": compile_s, **t,
                      "steps_per_s": total / t["median_s"],
                      "us_per_step": 1e6 * t["median_s"] / total, "completed_fraction": done})
-    return {"horizon_steps": sc.n_steps, "vary": "vibration.amplitude in [0, 20] N",
-            "rows": rows}
+    return rows
+
+
+def _batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg) -> list:
+    """:func:`batch_rows` in a fresh process with ``devices`` XLA:CPU devices (the device count
+    must be set before JAX starts)."""
+    import subprocess
+
+    code = ("import json, jax\n"
+            f"jax.config.update('jax_num_cpu_devices', {devices})\n"
+            "jax.config.update('jax_enable_x64', True)\n"
+            "from jaxbiman import bench\n"
+            f"rows = bench.batch_rows({list(sizes)!r}, {steps}, {engine!r}, {dtype!r}, "
+            f"{cfg.repeats}, {cfg.budget_s})\n"
+            "print('JSON' + json.dumps(rows))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    for line in res.stdout.splitlines():
+        if line.startswith("JSON"):
+            return json.loads(line[4:])
+    return [{"batch": s, "engine": engine, "dtype": dtype, "devices": devices,
+             "error": (res.stderr.strip().splitlines() or ["failed"])[-1]} for s in sizes]
+
+
+def _bench_batch(cfg: _Config, progress) -> dict:
+    rows = []
+    progress(f"  fast engine, sizes {cfg.batch_sizes}, 1 device")
+    rows += batch_rows(cfg.batch_sizes, cfg.batch_steps, "fast", repeats=cfg.repeats,
+                       budget_s=cfg.budget_s)
+    progress(f"  reference engine, sizes {cfg.reference_sizes}, 1 device")
+    rows += batch_rows(cfg.reference_sizes, cfg.batch_steps, "reference", repeats=cfg.repeats,
+                       budget_s=cfg.budget_s)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    for dtype in ("float64", "float32"):
+        progress(f"  fast engine, {dtype}, {cores} devices (one per core)")
+        rows += _batch_subprocess(cores, cfg.multi_sizes, cfg.batch_steps, "fast", dtype, cfg)
+    return {"horizon_steps": cfg.batch_steps, "vary": "vibration.amplitude in [0, 20] N",
+            "cores": cores, "rows": rows}
 
 
 # --------------------------------------------------------------------------- 3. gradient
@@ -227,13 +284,14 @@ def _bench_grad(cfg: _Config, progress) -> dict:
     qs = jnp.asarray(sc.controller.task.q_stiffness)
     out = {"control_steps": sc.n_steps, "wrt": "controller.task.q_stiffness (6,)",
            "loss": "sum(rms_tracking_error)"}
-    fwd = jax.jit(partial(_loss, simulate._evaluate))
+    fwd = jax.jit(partial(_loss, partial(simulate.evaluate, engine="reference")))
     compiled, compile_s = _compile(fwd, qs, sc)
     t = _timeit(compiled, qs, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
     out["forward"] = {"compile_s": compile_s, **t, "memory": _memory(compiled)}
     value = float(compiled(qs, sc))
-    variants = (("grad", simulate._evaluate),
-                ("grad_checkpointed", partial(simulate._evaluate, checkpoint=True)))
+    variants = (("grad", partial(simulate.evaluate, engine="reference")),
+                ("grad_checkpointed", partial(simulate.evaluate, checkpoint=True,
+                                              engine="reference")))
     grads = {}
     for name, evaluate in variants:
         progress(f"  {name}")
@@ -724,18 +782,29 @@ def format_table(results: dict) -> str:
                 f"steps, two arms (completed: {r['completed']})", ""]
         rows = [[name, _s(r[name]["compile_s"]), _s(r[name]["median_s"]),
                  _n(r[name]["steps_per_s"]), r[name]["repeats"]]
-                for name in ("evaluate", "rollout")]
+                for name in ("evaluate", "rollout", "evaluate_fast") if name in r]
         out.append(_table(["path", "compile", "run", "two-arm steps/s", "repeats"], rows))
-        out.append("\nevaluate = metrics only (jitted `_evaluate`); rollout = with the full log.")
+        out.append("\nevaluate / rollout = metrics only / with the full log, reference engine "
+                   "(the default for one unbatched run); evaluate_fast = the batched engine's "
+                   "kernels on one rollout.")
 
     b = results.get("batch")
     if b:
         out += ["", f"### 2. Batched throughput: vmap of evaluate, {b['horizon_steps']}-step "
                 f"horizon (shortened from 4800), {b['vary']}", ""]
-        rows = [[x["batch"], _s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
-                 _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"] for x in b["rows"]]
-        out.append(_table(["batch", "compile", "run", "two-arm steps/s", "µs per two-arm step",
-                           "completed"], rows))
+        rows = []
+        for x in b["rows"]:
+            head = [x.get("engine", "reference"), x.get("dtype", "float64"), x.get("devices", 1),
+                    x["batch"]]
+            if "error" in x:
+                rows.append(head + ["-", "-", "-", "-", x["error"]])
+                continue
+            rows.append(head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
+                                _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"])
+        out.append(_table(["engine", "dtype", "devices", "batch", "compile", "run",
+                           "two-arm steps/s", "µs per two-arm step", "completed"], rows))
+        out.append("\nDevices > 1: one XLA:CPU device per core (`jax_num_cpu_devices`), the "
+                   "batch sharded over them, measured in a fresh process.")
 
     g = results.get("gradient")
     if g:

@@ -3,7 +3,29 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
+
+#: where the CLI keeps JAX's persistent compilation cache (a second run starts at once).
+CACHE_DIR = Path(os.environ.get("JAXBIMAN_CACHE", Path.home() / ".cache" / "jaxbiman" / "xla"))
+
+
+def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR) -> None:
+    """Process-wide JAX set-up of the command line, done before any computation: float64, one
+    XLA:CPU device per core (``cpu_devices``, default all cores; sweeps shard their batch over
+    them) and the persistent compilation cache. A library user does the same with
+    ``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` right after ``import jax``.
+    Where JAX has started already (e.g. the CLI called from a test), the device count stays."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    try:
+        jax.config.update("jax_num_cpu_devices", cpu_devices or os.cpu_count() or 1)
+    except RuntimeError:  # backends initialised before us: keep what the process has
+        pass
+    if cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(cache_dir))
 
 
 def _info(args) -> int:
@@ -128,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jaxbiman",
         description="Differentiable JAX simulator of biomimetic hybrid adaptive control of two "
                     "PUMA 560 arms carrying a vibrating ball (Smith et al.).")
+    p.add_argument("--cpu-devices", type=int, default=None, metavar="N",
+                   help="XLA:CPU devices to shard batches over (default: one per core)")
+    p.add_argument("--no-cache", action="store_true",
+                   help=f"do not use the persistent compilation cache ({CACHE_DIR})")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     info = sub.add_parser("info", help="print the arm model and a few reference values")
     info.add_argument("--no-armature", action="store_true", help="drop motor inertia Jm G^2")
@@ -178,6 +204,9 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    if args.cpu_devices is not None and args.cpu_devices < 1:
+        parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
+    configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR)
     return args.func(args)
 
 

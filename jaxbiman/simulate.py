@@ -21,17 +21,26 @@ import jax.numpy as jnp
 from . import control, metrics, robot, trajectory
 from ._algebra import mv as _mv
 from ._algebra import spd_solve
-from ._tree import is_concrete
+from ._tree import is_concrete, is_vmapped
 from .disturbance import external_torque, internal_forces
+from .kernels import step as _kernel
 from .metrics import FAILURE_NAMES
 from .payload import BallState, hand_forces
 from .scenarios import Scenario, validate
 
-__all__ = ["SimState", "Log", "FAILURE_NAMES", "initial_state", "rollout", "evaluate"]
+__all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "reference_step",
+           "rollout", "evaluate"]
 
 _DROPPED, _UNSTABLE = 1, 2  # codes of metrics.FAILURE_NAMES
 
 _AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
+
+#: ``'fast'``: the scalar-tuple kernels of :mod:`jaxbiman.kernels`, built to vectorise under
+#: ``vmap`` (about 15x the reference per core at a batch of 1,024, but several times slower on
+#: one unbatched rollout, where it compiles to thousands of tiny kernels); ``'reference'``: the
+#: readable array step :func:`reference_step` they equal; ``'auto'`` (default): ``'fast'`` when
+#: the scenario arrives batched by ``jax.vmap``, else ``'reference'``.
+ENGINES = ("auto", "fast", "reference")
 
 
 class SimState(NamedTuple):
@@ -156,8 +165,12 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
     return q_new, qd_new, ball_new, f_hand
 
 
-def _control_step(sc: Scenario, su: _Setup, state: SimState, k):
-    """Control period k: reference, errors, adaptation, torques, physics, failure, log row."""
+def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
+    """Control period k: reference, errors, adaptation, torques, physics, failure, log row.
+
+    The readable array formulation, kept as the reference that the fast kernels
+    (:func:`jaxbiman.kernels.step.control_step`) equal; ``su`` is the rollout's setup.
+    Returns ``(new_state, row)`` with ``row`` a :class:`Log` row."""
     dt = sc.control_dt
     t = k * dt
     eye = jnp.eye(3, dtype=state.q.dtype)
@@ -260,54 +273,93 @@ def _scan_inputs(sc: Scenario):
     return jnp.arange(sc.n_steps, dtype=jnp.result_type(sc.q0))
 
 
-def _rollout(sc: Scenario):
+def _choose_engine(engine: str, scenario) -> str:
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine != "auto":
+        return engine
+    return "fast" if is_vmapped(scenario) else "reference"
+
+
+def _fast_scan(sc: Scenario, body, carry0):
+    """Scan the fast kernel's control step; ``body(row, acc) -> (acc, out)`` folds each row."""
     su = _setup(sc)
-    final, log = jax.lax.scan(lambda s, k: _control_step(sc, su, s, k), initial_state(sc),
-                              _scan_inputs(sc))
-    return final, log
+    prep = _kernel.prepare(sc, su.bases, su.p0, su.x0, su.R0, su.axis)
+
+    def step(carry, k):
+        state, acc = carry
+        state, row = _kernel.control_step(prep, state, k)
+        acc, out = body(row, acc)
+        return (state, acc), out
+
+    return step, (_kernel.to_state(initial_state(sc)), carry0)
 
 
-def _evaluate(sc: Scenario, checkpoint: bool = False):
+def _rollout(sc: Scenario, engine: str = "fast"):
+    if engine == "reference":
+        su = _setup(sc)
+        return jax.lax.scan(lambda s, k: reference_step(sc, su, s, k), initial_state(sc),
+                            _scan_inputs(sc))
+    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row, Log)), ())
+    (state, _), log = jax.lax.scan(step, carry0, _scan_inputs(sc))
+    return _kernel.from_state(state, initial_state(sc)), log
+
+
+def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
     """Summary of a rollout; ``checkpoint`` rematerialises each step in the backward pass
     (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory."""
-    su = _setup(sc)
+    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
+    if engine == "reference":
+        su = _setup(sc)
 
-    def body(carry, k):
-        state, acc = carry
-        state, row = _control_step(sc, su, state, k)
-        return (state, metrics.update(acc, row)), None
+        def body(carry, k):
+            state, acc = carry
+            state, row = reference_step(sc, su, state, k)
+            return (state, metrics.update(acc, row)), None
 
+        carry0 = (initial_state(sc), acc0)
+    else:
+        body, carry0 = _fast_scan(
+            sc, lambda row, acc: (_kernel.metrics_update(acc, row), None),
+            _kernel.metrics_init(acc0))
     if checkpoint:
         body = jax.checkpoint(body)
-    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
-    (_, acc), _ = jax.lax.scan(body, (initial_state(sc), acc0), _scan_inputs(sc))
+    (_, acc), _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
+    if engine != "reference":
+        acc = _kernel.metrics_final(acc, acc0)
     return metrics.finalize(acc)
 
 
-_rollout_jit = jax.jit(_rollout)
-_evaluate_jit = jax.jit(_evaluate, static_argnames=("checkpoint",))
+_rollout_jit = jax.jit(_rollout, static_argnames=("engine",))
+_evaluate_jit = jax.jit(_evaluate, static_argnames=("checkpoint", "engine"))
 
 
-def rollout(scenario: Scenario, *, return_state: bool = False):
+def rollout(scenario: Scenario, *, return_state: bool = False, engine: str = "auto"):
     """Simulate a scenario; returns the :class:`Log` (and the final :class:`SimState`).
 
     Validates the scenario first when its values are concrete (a ``ValueError`` names the
-    field); compiled once per static structure. ``jax.vmap(rollout)`` batches it.
+    field); compiled once per static structure. ``jax.vmap(rollout)`` batches it. ``engine``
+    is one of :data:`ENGINES` (the same numbers to round-off).
     """
+    engine = _choose_engine(engine, scenario)
     if is_concrete(scenario):
         validate(scenario)
-    final, log = _rollout_jit(scenario)
+    final, log = _rollout_jit(scenario, engine=engine)
     return (log, final) if return_state else log
 
 
-def evaluate(scenario: Scenario, *, checkpoint: bool = False) -> metrics.Summary:
+def evaluate(scenario: Scenario, *, checkpoint: bool = False,
+             engine: str = "auto") -> metrics.Summary:
     """Simulate a scenario and return only its :class:`~jaxbiman.metrics.Summary`.
 
     Same numbers as ``summarise(rollout(scenario))`` but keeps no time series, so memory does not
     grow with the horizon: the function to ``vmap`` over thousands of conditions or to
-    differentiate. ``checkpoint=True`` cuts the memory of ``jax.grad`` through it (each step is
-    recomputed in the backward pass instead of stored).
+    differentiate (``jax.vmap``, ``jax.grad`` and ``jax.jit`` compose with it; validation runs
+    only on concrete inputs). ``checkpoint=True`` cuts the memory of ``jax.grad`` through it
+    (each step is recomputed in the backward pass instead of stored). ``engine`` is one of
+    :data:`ENGINES`.
     """
+    engine = _choose_engine(engine, scenario)
     if is_concrete(scenario):
         validate(scenario)
-    return _evaluate_jit(scenario, checkpoint=checkpoint)
+    return _evaluate_jit(scenario, checkpoint=checkpoint, engine=engine)

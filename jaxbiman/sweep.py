@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .scenarios import Scenario, get_path, set_path, validate
-from .simulate import _evaluate
+from .simulate import evaluate
 
 __all__ = ["grid", "batched_scenario", "run_sweep", "load_sweep"]
 
@@ -87,7 +87,7 @@ def _progress_bar(done, total, t0, width=30):
 
 
 def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chunk: int = 256,
-              progress=None, product: bool = True) -> dict:
+              progress=None, product: bool = True, engine: str = "fast") -> dict:
     """Evaluate ``base`` at every condition of ``axes``; returns ``{field: (N, ...) array}``.
 
     Args:
@@ -97,6 +97,8 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
         out: folder for resumable results (``chunks/*.npz``, ``results.npz``, ``sweep.json``).
         chunk: conditions per compiled call (padded; a multiple of the device count is used).
         progress: callable taking a string (a progress bar line), or None.
+        engine: ``'fast'`` (the batched kernels, default) or ``'reference'`` (the array step;
+            same numbers to round-off), see :data:`jaxbiman.simulate.ENGINES`.
 
     The result holds every :class:`~jaxbiman.metrics.Summary` field plus the axis values.
     """
@@ -107,7 +109,7 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     devices = jax.devices()
     chunk = max(len(devices), (min(chunk, n) + len(devices) - 1) // len(devices) * len(devices))
     n_chunks = (n + chunk - 1) // chunk
-    fn = jax.jit(jax.vmap(_evaluate, in_axes=(in_axes,)))
+    fn = jax.jit(jax.vmap(lambda sc: evaluate(sc, engine=engine), in_axes=(in_axes,)))
     sharding = None
     if len(devices) > 1:
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))

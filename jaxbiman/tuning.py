@@ -18,7 +18,7 @@ import optax
 
 from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
-from .simulate import _evaluate
+from .simulate import evaluate
 
 __all__ = ["default_cost", "TuneResult", "tune"]
 
@@ -42,7 +42,8 @@ class TuneResult:
 
 
 def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
-         cost: Callable | None = None, optimizer=None, progress=None) -> TuneResult:
+         cost: Callable | None = None, optimizer=None, progress=None,
+         engine: str = "reference") -> TuneResult:
     """Minimise ``cost(evaluate(scenario))`` over the gains at ``paths`` by gradient descent.
 
     Args:
@@ -53,6 +54,9 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         cost: ``Summary -> scalar``; default :func:`default_cost` over the base horizon.
         optimizer: an ``optax.GradientTransformation`` to use instead of Adam.
         progress: callable taking one line of text per update.
+        engine: ``'reference'`` (default: the array engine, ~15 s to compile) or ``'fast'``
+            (the batched kernels with ``jax.checkpoint`` per step: faster per update but about
+            3 minutes to compile; the CLI's persistent cache makes later runs start at once).
     """
     validate(base)
     paths = list(paths)
@@ -70,7 +74,11 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
             sc = set_path(sc, p, jnp.exp(v))
         return sc
 
-    value_and_grad = jax.jit(jax.value_and_grad(lambda th: cost(_evaluate(with_gains(th)))))
+    # Reverse mode through the fast kernels compiles for minutes (checkpointed) or longer
+    # (plain); the reference engine's gradient compiles in ~15 s (benchmarks/README.md).
+    value_and_grad = jax.jit(jax.value_and_grad(
+        lambda th: cost(evaluate(with_gains(th), engine=engine,
+                                 checkpoint=engine == "fast"))))
     opt = optimizer or optax.adam(learning_rate)
     state = opt.init(theta)
     costs, history = [], {p: [] for p in paths}

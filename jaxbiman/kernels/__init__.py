@@ -1,0 +1,23 @@
+"""The engine's fast per-step code: every small vector and matrix as Python tuples of scalars.
+
+Why: under ``jax.vmap`` the batch becomes the major axis of every array, and the physics'
+inner axes are 3 and 6 long, so the array formulation (``jaxbiman.robot``, ``control``,
+``adaptation``...) runs as many small strided contractions that do not vectorise. Written with
+each small vector unrolled into scalar ``jnp`` values, every operation of a batched step is
+elementwise on a ``(B,)`` array, which XLA fuses into long vectorised loops; unbatched, the same
+code compiles to few scalar kernels.
+
+The array modules stay the readable reference. Each kernel here says which reference function
+it equals, and ``tests/test_kernels.py`` checks them equal (<= 1e-12 relative) and whole
+rollouts equal (<= 1e-10).
+
+* :mod:`.tuples` -- 3-vectors, rotations and small SPD solves on tuples of scalars;
+* :mod:`.arm` -- one serial arm: DH chain, Jacobians, CRBA mass matrix, gravity, the RNEA
+  velocity product, friction (O(n) recursions as in Pinocchio);
+* :mod:`.step` -- one control step of both arms and the ball, in named stages;
+* :mod:`.xla` -- the only place that knows XLA:CPU internals (fusion cuts).
+"""
+
+from . import arm, step, tuples, xla
+
+__all__ = ["arm", "step", "tuples", "xla"]

@@ -1,0 +1,107 @@
+"""Small linear algebra on tuples of scalar ``jnp`` values (no physics).
+
+A vector is a tuple of scalars, a matrix a tuple of rows (``A[i][j]``), a rotation a tuple of
+its three *columns* (the DH chain builds columns). ``split``/``merge`` convert between arrays and
+nested tuples at the boundary of a kernel.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+__all__ = ["split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "rot_t", "matvec",
+           "matvec_t", "cholesky", "cho_solve", "where"]
+
+
+def split(x):
+    """Array of any shape -> nested tuples of its scalars (a scalar stays itself)."""
+    x = jnp.asarray(x)
+    if x.ndim == 0:
+        return x
+    return tuple(split(x[i]) for i in range(x.shape[0]))
+
+
+def merge(t):
+    """Nested tuples of scalars -> one array (inverse of :func:`split`)."""
+    if isinstance(t, (tuple, list)):
+        return jnp.stack([merge(e) for e in t])
+    return jnp.asarray(t)
+
+
+def add(a, b):
+    return tuple(x + y for x, y in zip(a, b, strict=True))
+
+
+def sub(a, b):
+    return tuple(x - y for x, y in zip(a, b, strict=True))
+
+
+def scale(s, a):
+    return tuple(s * x for x in a)
+
+
+def dot(a, b):
+    out = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:], strict=True):
+        out = out + x * y
+    return out
+
+
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def rot(R, v):
+    """R v for a rotation given by its columns R = (x, y, z)."""
+    x, y, z = R
+    return tuple(x[i] * v[0] + y[i] * v[1] + z[i] * v[2] for i in range(3))
+
+
+def rot_t(R, v):
+    """R^T v for a rotation given by its columns."""
+    return tuple(dot(c, v) for c in R)
+
+
+def matvec(A, x):
+    """A x for A given by rows."""
+    return tuple(dot(row, x) for row in A)
+
+
+def matvec_t(A, x):
+    """A^T x for A given by rows: sum_i x_i A[i]."""
+    out = scale(x[0], A[0])
+    for xi, row in zip(x[1:], A[1:], strict=True):
+        out = add(out, scale(xi, row))
+    return out
+
+
+def cholesky(A):
+    """Lower factor L[i][j] (j <= i) of a symmetric positive-definite A (rows; only the lower
+    triangle is read). Same operations, in the same order, as ``jaxbiman._algebra.cholesky``."""
+    n = len(A)
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = jnp.sqrt(A[j][j] - sum(L[j][k] ** 2 for k in range(j)))
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, n):
+            L[i][j] = (A[i][j] - sum(L[i][k] * L[j][k] for k in range(j))) * inv
+    return L
+
+
+def cho_solve(L, b):
+    """Solve L L^T x = b with the factor of :func:`cholesky`; b a tuple."""
+    n = len(L)
+    y = []
+    for i in range(n):
+        y.append((b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return tuple(x)
+
+
+def where(c, a, b):
+    """Elementwise ``jnp.where(c, a, b)`` over matching nested tuples."""
+    if isinstance(a, (tuple, list)):
+        return tuple(where(c, x, y) for x, y in zip(a, b, strict=True))
+    return jnp.where(c, a, b)

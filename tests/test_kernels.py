@@ -1,0 +1,208 @@
+"""The fast kernels (jaxbiman.kernels) against the readable reference they claim to equal:
+arm dynamics to 1e-12 relative at random states, whole rollouts to 1e-10, under vmap, and the
+fusion cut (a no-op on values that must survive XLA's simplifier)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbiman as jb
+from jaxbiman import control, robot, simulate, sweep
+from jaxbiman.kernels import arm as K
+from jaxbiman.kernels import tuples, xla
+from jaxbiman.kernels.step import errors as fast_errors
+
+RTOL = 1e-12
+
+
+def rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def states():
+    rng = np.random.default_rng(7)
+    return [(rng.uniform(-np.pi, np.pi, 6), rng.uniform(-2, 2, 6), rng.uniform(-2, 2, 6))
+            for _ in range(5)]
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["no_friction", "friction"])
+def arm(request):
+    return jb.puma560(friction=request.param)
+
+
+@pytest.fixture(scope="module")
+def fast_terms():
+    """Every arm kernel at one state, jitted once; returns arrays shaped like the reference."""
+
+    @jax.jit
+    def terms(arm, q, qd, w):
+        k = K.constants(arm, q.dtype)
+        ch = K.chain(k, tuples.split(q))
+        links = K.link_inertias(k, ch)
+        M, G = K.mass_and_gravity(k, ch, links)
+        J = K.ee_jacobian(ch)
+        Jm = jnp.stack([jnp.concatenate([tuples.merge(v), tuples.merge(o)]) for v, o in J], 1)
+        elbow = K.point_jacobian(ch, ch.origins[2], 2)
+        Je = jnp.stack([jnp.concatenate([tuples.merge(v), tuples.merge(o)]) for v, o in elbow],
+                       1)
+        R = jnp.stack([jnp.stack([tuples.merge(c) for c in Rf], 1) for Rf in ch.rotations])
+        return dict(
+            rotations=R, origins=tuples.merge(ch.origins), jacobian=Jm, elbow_jacobian=Je,
+            mass=tuples.merge(M), gravity=tuples.merge(G),
+            h_qd=tuples.merge(K.velocity_product(ch, links, tuples.split(qd))),
+            h_w=tuples.merge(K.velocity_product(ch, links, tuples.split(w))),
+            jdot_w=tuples.merge(K.jacobian_rate_times(ch, tuples.split(w))),
+            friction=tuples.merge(K.friction(k, tuples.split(qd))),
+            rot_err=tuples.merge(K.rotation_error(ch.rotations[-1], ch.rotations[3])),
+        )
+
+    return terms
+
+
+def test_arm_kernels_equal_the_reference(arm, states, fast_terms):
+    for q, qd, w in states:
+        f = fast_terms(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w))
+        frames = robot.link_frames(arm, q)
+        ref = robot.arm_terms(arm, q)
+        assert rel(f["rotations"], frames[:, :3, :3]) < RTOL
+        assert rel(f["origins"], frames[:, :3, 3]) < RTOL
+        assert rel(f["jacobian"], robot.jacobian(arm, q)) < RTOL
+        assert rel(f["elbow_jacobian"], ref.point_jacobian(2)) < RTOL
+        assert rel(f["mass"], robot.mass_matrix(arm, q)) < RTOL
+        assert rel(f["gravity"], robot.gravity_torque(arm, q)) < RTOL
+        # C(q, w) w by RNEA against the reference's closed form and the autodiff Christoffel C
+        assert rel(f["h_qd"], ref.velocity_product(jnp.asarray(qd))) < RTOL
+        assert rel(f["h_w"], robot.coriolis_matrix(arm, q, w) @ w) < 1e-11
+        assert rel(f["jdot_w"], robot.jacobian_rate_times(frames, jnp.asarray(w))) < RTOL
+        assert rel(f["friction"], robot.friction_torque(arm, qd)) < RTOL
+        assert rel(f["rot_err"], robot.rotation_error(frames[-1, :3, :3],
+                                                      frames[3, :3, :3])) < RTOL
+
+
+def test_small_solves_equal_numpy():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    A = A @ A.T + 6 * np.eye(6)
+    b = rng.normal(size=6)
+    x = tuples.merge(tuples.cho_solve(tuples.cholesky(tuples.split(jnp.asarray(A))),
+                                      tuples.split(jnp.asarray(b))))
+    assert rel(x, np.linalg.solve(A, b)) < RTOL
+    assert rel(tuples.merge(tuples.cross(tuples.split(jnp.asarray(b[:3])),
+                                         tuples.split(jnp.asarray(b[3:])))),
+               np.cross(b[:3], b[3:])) < RTOL
+
+
+def test_errors_equal_control_errors():
+    rng = np.random.default_rng(5)
+    v = [jnp.asarray(rng.normal(size=s)) for s in [(6,), (6,), (6,), (6,), (3,), (6,), (3,),
+                                                   (6,)]]
+    R, R_ref = (jnp.asarray(np.linalg.qr(rng.normal(size=(3, 3)))[0]) for _ in range(2))
+    q, qd, q_ref, qd_ref, x, xd, x_ref, xd_ref = v
+    ref = control.errors(20.0, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref)
+    cols = lambda M: tuple(tuples.split(M[:, i]) for i in range(3))
+    s = tuples.split
+    fast = fast_errors(20.0, s(q), s(qd), s(q_ref), s(qd_ref), s(x), cols(R), s(xd), s(x_ref),
+                       cols(R_ref), s(xd_ref))
+    for name in ref._fields:
+        assert rel(tuples.merge(getattr(fast, name)), getattr(ref, name)) < RTOL, name
+
+
+SHORT = 150
+
+
+def _variants():
+    """Each paper scenario, plus one that exercises every static option of the step."""
+    out = {name: jb.paper_scenario(name, n_steps=SHORT) for name in jb.PAPER_SCENARIOS}
+    base = jb.paper_scenario("hybrid_external", n_steps=SHORT // 3, substeps=3,
+                             law_form="continuous", arm=jb.puma560(friction=True))
+    ctrl = dataclasses.replace(base.controller, margin_space="task")
+    push = dataclasses.replace(base.push, point="elbow")
+    out["options"] = base.replace(controller=ctrl, push=push, n_steps=SHORT // 3)
+    return out
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    """Logs and final states of both engines (one compilation per engine and structure)."""
+    res = {}
+    for name, sc in _variants().items():
+        res[name] = {eng: simulate.rollout(sc, return_state=True, engine=eng)
+                     for eng in simulate.ENGINES}
+    return res
+
+
+@pytest.mark.parametrize("name", list(jb.PAPER_SCENARIOS) + ["options"])
+def test_fast_rollout_equals_reference(rollouts, name):
+    (log_f, fin_f), (log_r, fin_r) = rollouts[name]["fast"], rollouts[name]["reference"]
+    for field in log_r._fields:
+        a, b = np.asarray(getattr(log_f, field)), np.asarray(getattr(log_r, field))
+        assert a.shape == b.shape and a.dtype == b.dtype, field
+        if a.dtype.kind == "f":
+            assert rel(a, b) < 1e-10, field
+        else:
+            assert np.array_equal(a, b), field
+    for a, b in zip(jax.tree_util.tree_leaves(fin_f), jax.tree_util.tree_leaves(fin_r),
+                    strict=True):
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-10,
+                                   atol=1e-12)
+
+
+def test_no_adaptation_drop_is_the_same_event(rollouts):
+    (_, fin_f), (_, fin_r) = rollouts["no_adaptation"]["fast"], rollouts["no_adaptation"][
+        "reference"]
+    assert int(fin_f.failure) == int(fin_r.failure) == 1
+    assert float(fin_f.failure_time) == pytest.approx(float(fin_r.failure_time), abs=1e-12)
+
+
+def test_vmapped_evaluate_equals_single_reference_runs():
+    base = jb.paper_scenario("task_space", n_steps=100)
+    amps = np.array([0.0, 10.0, 40.0])
+    batched, axes = sweep.batched_scenario(base, {"vibration.amplitude": amps})
+    out = jax.jit(jax.vmap(lambda s: jb.evaluate(s, engine="fast"), in_axes=(axes,)))(batched)
+    for i, a in enumerate(amps):
+        ref = jb.evaluate(base.replace(vibration__amplitude=float(a)), engine="reference")
+        for key in ref.keys():
+            np.testing.assert_allclose(np.asarray(out[key][i], float), np.asarray(ref[key],
+                                       float), rtol=1e-10, atol=1e-12, err_msg=key)
+
+
+def test_fusion_cut_is_the_identity_and_survives_xla():
+    """The cut must change no value and stay in the optimised HLO as a conditional (if a JAX
+    release folds it, the fast engine loses its speed: this test says so)."""
+
+    def run(x):
+        def body(carry, _):
+            tok, v = carry
+            v = xla.cut((jnp.sin(v[0]) + v[1], v[0] * v[1]), tok)
+            return (xla.advance(tok), v), v[0]
+
+        return jax.lax.scan(body, (xla.token(), x), None, length=5)[1]
+
+    x = (jnp.asarray(0.3), jnp.asarray(1.7))
+    fn = jax.jit(run)
+    assert "conditional" in fn.lower(x).compile().as_text()
+    xla.enabled = False
+    try:
+        plain = jax.jit(run)(x)
+    finally:
+        xla.enabled = True
+    np.testing.assert_array_equal(np.asarray(fn(x)), np.asarray(plain))
+
+
+def test_vmapped_calls_are_detected_for_the_auto_engine():
+    from jaxbiman._tree import is_vmapped
+
+    seen = []
+    probe = lambda x: seen.append(is_vmapped(x)) or x
+    jax.vmap(probe)(jnp.ones(3))
+    jax.jit(probe)(1.0)
+    jax.jit(jax.vmap(probe))(jnp.ones(3))
+    probe(jnp.ones(3))
+    assert seen == [True, False, True, False]
+    with pytest.raises(ValueError, match="engine must be one of"):
+        jb.evaluate(jb.paper_scenario("task_space", n_steps=5), engine="gpu")
