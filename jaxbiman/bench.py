@@ -73,12 +73,13 @@ class _Config:
     pin_repeats: int
     reference_sizes: tuple = (1, 256, 1024)  # batch sizes of the reference engine
     multi_sizes: tuple = (1024, 4096)  # batch sizes on every core, float64 and float32
+    grad_batch: int = 64  # batch of the batched gradient in section 3
     pin_steps: int = int(round(CT_DURATION / CT_DT))  # steps of the section-5 job
 
 
 _QUICK = _Config(repeats=2, budget_s=5.0, batch_sizes=(1, 256), batch_steps=100,
                  grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2,
-                 reference_sizes=(256,), multi_sizes=(256,))
+                 reference_sizes=(256,), multi_sizes=(256,), grad_batch=8)
 _FULL = _Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
 
@@ -309,7 +310,37 @@ def _bench_grad(cfg: _Config, progress) -> dict:
         out["checkpoint_max_rel_diff"] = float(np.max(np.abs(g1 - g0))
                                                / max(np.max(np.abs(g0)), 1e-300))
     out["checkpoint_note"] = "simulate.evaluate(checkpoint=True): jax.checkpoint on the scan body"
+    out["batched"] = _bench_batched_grad(cfg, progress)
     return out
+
+
+def _bench_batched_grad(cfg: _Config, progress) -> list:
+    """d mean(rms_tracking_error) / d q_stiffness over a vmapped batch, both engines, with
+    ``jax.checkpoint`` per step (plain reverse mode would store every step of every element)."""
+    sc = _paper(cfg.grad_steps)
+    batched, in_axes = sweep.batched_scenario(
+        sc, {"vibration.amplitude": np.linspace(0.0, 20.0, cfg.grad_batch)})
+    qs = jnp.asarray(sc.controller.task.q_stiffness)
+    rows = []
+    for engine in ("reference", "fast"):
+        ev = jax.vmap(partial(simulate.evaluate, engine=engine, checkpoint=True),
+                      in_axes=(in_axes,))
+        loss = lambda q, b, ev=ev: jnp.mean(
+            ev(b.replace(controller__task__q_stiffness=q)).rms_tracking_error)
+        row = {"engine": engine, "batch": cfg.grad_batch, "control_steps": sc.n_steps}
+        for name, fn in (("forward", jax.jit(loss)), ("grad", jax.jit(jax.grad(loss)))):
+            progress(f"  batched {name}, {engine} engine, {cfg.grad_batch} x {sc.n_steps}")
+            compiled, compile_s = _compile(fn, qs, batched)
+            t = _timeit(compiled, qs, batched, repeats=cfg.repeats, budget_s=cfg.budget_s)
+            row[name] = {"compile_s": compile_s, **t, "memory": _memory(compiled)}
+            if name == "grad":
+                row["gradient"] = np.asarray(compiled(qs, batched)).tolist()
+        row["ratio_to_forward"] = row["grad"]["median_s"] / row["forward"]["median_s"]
+        rows.append(row)
+    g_ref, g_fast = (np.asarray(r["gradient"]) for r in rows)
+    rows[1]["max_rel_diff_to_reference"] = float(np.max(np.abs(g_fast - g_ref))
+                                                 / max(np.max(np.abs(g_ref)), 1e-300))
+    return rows
 
 
 # --------------------------------------------------------------------------- 4. dynamics
@@ -824,6 +855,20 @@ def format_table(results: dict) -> str:
                          _mib(x["memory"], "peak_estimate_bytes")])
         out.append(_table(["pass", "compile", "run", "x forward", "XLA temp memory",
                            "temp+args+out"], rows))
+        if g.get("batched"):
+            out += ["", "Batched gradient, d mean(rms_tracking_error) / d q_stiffness over a vmap "
+                    "of the evaluate, jax.checkpoint per step:", ""]
+            rows = [[r["engine"], f"{r['batch']} x {r['control_steps']}",
+                     _s(r["forward"]["compile_s"]), _s(r["forward"]["median_s"]),
+                     _s(r["grad"]["compile_s"]), _s(r["grad"]["median_s"]),
+                     f"{r['ratio_to_forward']:.2f}", _mib(r["grad"]["memory"])]
+                    for r in g["batched"]]
+            out.append(_table(["engine", "batch x steps", "forward compile", "forward run",
+                               "grad compile", "grad run", "x its forward", "XLA temp memory"],
+                              rows))
+            if "max_rel_diff_to_reference" in g["batched"][-1]:
+                out.append(f"\nFast-engine gradient = reference-engine gradient to "
+                           f"{g['batched'][-1]['max_rel_diff_to_reference']:.1e} (relative).")
         if "checkpoint_max_rel_diff" in g:
             out.append(f"\nCheckpointed gradient = plain gradient to "
                        f"{g['checkpoint_max_rel_diff']:.1e} (relative); {g['checkpoint_note']}.")

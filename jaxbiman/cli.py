@@ -206,7 +206,10 @@ def main(argv=None) -> int:
         return 0
     if args.cpu_devices is not None and args.cpu_devices < 1:
         parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
-    configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR)
+    if args.func is _bench:  # one device in this process (it starts its own for all cores), and
+        configure_jax(args.cpu_devices or 1, None)  # compile times without the cache
+    else:
+        configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR)
     return args.func(args)
 
 

@@ -7,8 +7,9 @@ substep; the state carries only what cannot be derived (q, qd, ball, adapted ter
 
 Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
 *unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
-the scan with their time; afterwards the state is frozen, so the scan keeps its length and
-gradients stay finite.
+the scan with their time; afterwards the state is frozen (after an instability at the last state
+within the limits, not the blown-up one), so the scan keeps its length and gradients stay
+finite.
 """
 
 from __future__ import annotations
@@ -222,7 +223,9 @@ def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
     dropped = distance_new >= 2 * sc.ball.radius
     failed_now = state.alive & (unstable | dropped)
     code = jnp.where(unstable, _UNSTABLE, _DROPPED).astype(jnp.int32)
-    accept = state.alive & finite
+    # keep the last state within the limits: a blown-up state, even a finite one, would feed
+    # inf/nan into the frozen steps' derivatives and so into every gradient (issue 8)
+    accept = state.alive & ~unstable
 
     candidate = (q_new, qd_new, ball_new, ctrl_new)
     old = (state.q, state.qd, state.ball, state.control)
@@ -322,7 +325,9 @@ def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
         body, carry0 = _fast_scan(
             sc, lambda row, acc: (_kernel.metrics_update(acc, row), None),
             _kernel.metrics_init(acc0))
-    if checkpoint:
+    if checkpoint or engine != "reference":
+        # the fast kernels always rematerialise: their reverse mode compiles in 88 s instead of
+        # 140 s and runs 1.4x faster (batch 64, measured), and the forward pass is unchanged
         body = jax.checkpoint(body)
     (_, acc), _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
     if engine != "reference":
@@ -357,7 +362,9 @@ def evaluate(scenario: Scenario, *, checkpoint: bool = False,
     differentiate (``jax.vmap``, ``jax.grad`` and ``jax.jit`` compose with it; validation runs
     only on concrete inputs). ``checkpoint=True`` cuts the memory of ``jax.grad`` through it
     (each step is recomputed in the backward pass instead of stored). ``engine`` is one of
-    :data:`ENGINES`.
+    :data:`ENGINES`; the fast engine always checkpoints (its gradient compiles in about 1.5
+    minutes on 2 cores, the reference's in about 11 s: for gradients of one scenario, or where
+    compile time matters, use ``engine='reference'``).
     """
     engine = _choose_engine(engine, scenario)
     if is_concrete(scenario):

@@ -49,7 +49,10 @@ def batched_scenario(base: Scenario, conditions: dict):
     axes = jax.tree_util.tree_map(lambda _: None, base)
     for path, values in conditions.items():
         leaf = np.asarray(get_path(base, path))
-        values = np.asarray(values, dtype=float)
+        # the scenario's dtype (a float32 scenario gets float32 axes, or the scan's carry
+        # would mix precisions)
+        dtype = leaf.dtype if np.issubdtype(leaf.dtype, np.floating) else np.float64
+        values = np.asarray(values, dtype=dtype)
         if values.shape[1:] != leaf.shape:
             if values.ndim == 1 and leaf.ndim >= 1:  # a scalar axis scales a whole vector leaf
                 values = values.reshape((-1,) + (1,) * leaf.ndim) * leaf

@@ -42,8 +42,7 @@ class TuneResult:
 
 
 def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
-         cost: Callable | None = None, optimizer=None, progress=None,
-         engine: str = "reference") -> TuneResult:
+         cost: Callable | None = None, optimizer=None, progress=None) -> TuneResult:
     """Minimise ``cost(evaluate(scenario))`` over the gains at ``paths`` by gradient descent.
 
     Args:
@@ -54,9 +53,6 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         cost: ``Summary -> scalar``; default :func:`default_cost` over the base horizon.
         optimizer: an ``optax.GradientTransformation`` to use instead of Adam.
         progress: callable taking one line of text per update.
-        engine: ``'reference'`` (default: the array engine, ~15 s to compile) or ``'fast'``
-            (the batched kernels with ``jax.checkpoint`` per step: faster per update but about
-            3 minutes to compile; the CLI's persistent cache makes later runs start at once).
     """
     validate(base)
     paths = list(paths)
@@ -66,7 +62,8 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
                              f"{np.asarray(get_path(base, p))}")
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
-    theta = {p: jnp.log(jnp.asarray(get_path(base, p), float)) for p in paths}
+    dtype = jnp.result_type(base.q0)  # log-gains in the scenario's precision
+    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
 
     def with_gains(theta):
         sc = base
@@ -74,11 +71,10 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
             sc = set_path(sc, p, jnp.exp(v))
         return sc
 
-    # Reverse mode through the fast kernels compiles for minutes (checkpointed) or longer
-    # (plain); the reference engine's gradient compiles in ~15 s (benchmarks/README.md).
+    # One unbatched scenario: the reference engine is the faster one here, and its gradient
+    # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
     value_and_grad = jax.jit(jax.value_and_grad(
-        lambda th: cost(evaluate(with_gains(th), engine=engine,
-                                 checkpoint=engine == "fast"))))
+        lambda th: cost(evaluate(with_gains(th), engine="reference"))))
     opt = optimizer or optax.adam(learning_rate)
     state = opt.init(theta)
     costs, history = [], {p: [] for p in paths}

@@ -206,3 +206,24 @@ def test_vmapped_calls_are_detected_for_the_auto_engine():
     assert seen == [True, False, True, False]
     with pytest.raises(ValueError, match="engine must be one of"):
         jb.evaluate(jb.paper_scenario("task_space", n_steps=5), engine="gpu")
+
+
+def test_arm_kernels_equal_pinocchio(states, fast_terms):
+    """Where Pinocchio is installed (the bench extra): CRBA, gravity and RNEA's C qd."""
+    pin = pytest.importorskip("pinocchio")
+    from jaxbiman import bench
+
+    arm = jb.puma560()
+    model, info = bench.build_pinocchio_model(arm)
+    data = model.createData()
+    for q, qd, w in states:
+        f = fast_terms(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w))
+        M = np.array(pin.crba(model, data, q))
+        M = np.triu(M) + np.triu(M, 1).T
+        if not info["crba_includes_armature"]:
+            M = M + np.diag(model.armature)
+        G = np.array(pin.computeGeneralizedGravity(model, data, q))
+        h = np.array(pin.rnea(model, data, q, qd, np.zeros(6))) - G
+        assert rel(f["mass"], M) < 1e-10
+        assert rel(f["gravity"], G) < 1e-10
+        assert rel(f["h_qd"], h) < 1e-10

@@ -115,6 +115,25 @@ def test_gradient_through_rollout_matches_finite_differences():
         assert float(g[i]) == pytest.approx(float(fd), rel=1e-4, abs=1e-12)
 
 
+@pytest.mark.parametrize("override", [{"ball__stiffness": 1e9}, {"vibration__amplitude": 1e150}],
+                         ids=["stiff_ball", "huge_vibration"])
+def test_gradient_stays_finite_after_an_instability(override):
+    """Issue 8: the forward Summary of a run that blows up is finite, and so must its gradient
+    be; the frozen state is the last one within the limits."""
+    sc = paper_scenario("task_space", n_steps=100).replace(**override)
+    log, final = simulate.rollout(sc, return_state=True)
+    assert int(final.failure) == 2
+    assert float(np.max(np.abs(np.asarray(final.qd)))) <= float(sc.limits.max_joint_speed)
+
+    def loss(margin):
+        return jnp.mean(simulate.evaluate(sc.replace(controller__margin=margin))
+                        .rms_tracking_error)
+
+    assert np.isfinite(float(loss(sc.controller.margin)))
+    g = np.asarray(jax.grad(loss)(sc.controller.margin))
+    assert np.all(np.isfinite(g)), g
+
+
 def test_float32_agrees_with_float64_on_the_paper_scenario():
     """Full 4.8 s hybrid scenario; float32 is the accelerator path."""
     sc64 = paper_scenario("hybrid_external")

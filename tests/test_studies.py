@@ -55,6 +55,21 @@ def test_sweep_validates_every_condition_first(base):
         sweep.run_sweep(base, {"ball.mass": [1.0, -1.0]})
 
 
+def test_float32_sweep_and_tune_stay_float32():
+    """Issue 8: axis values and log-gains take the scenario's dtype (was a scan carry
+    float32 vs float64 error)."""
+    import jax.numpy as jnp
+
+    from jaxbiman import cast_floating
+
+    b = cast_floating(paper_scenario("task_space", n_steps=40), jnp.float32)
+    res = sweep.run_sweep(b, {"vibration.amplitude": [0.0, 10.0]})
+    assert res["rms_tracking_error"].dtype == np.float32
+    assert np.all(np.isfinite(res["rms_tracking_error"]))
+    r = tuning.tune(b, ["controller.margin"], steps=1)
+    assert np.all(np.isfinite(r.cost)) and r.params["controller.margin"].dtype == np.float32
+
+
 def test_tuning_lowers_the_cost(base):
     res = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
     assert res.cost[-1] < res.cost[0]

@@ -88,7 +88,7 @@ def chain(k: ArmConstants, q, cut=_same) -> Chain:
     """Standard DH chain T_i = T_{i-1} Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i);
     q a tuple of n angles (rad). Same arithmetic as ``robot.link_frames``.
 
-    ``cut`` (identity by default) is applied to the joint sines and cosines and to the result:
+    ``cut`` (identity by default) is applied to the joint sines and cosines and to each frame:
     the engine passes a fusion barrier (:func:`jaxbiman.kernels.xla.cut`)."""
     one, zero = jnp.ones_like(q[0]), jnp.zeros_like(q[0])
     theta = tuple(q[i] + k.offset[i] for i in range(k.n))
@@ -104,9 +104,10 @@ def chain(k: ArmConstants, q, cut=_same) -> Chain:
         p = add(p, add(scale(k.a[i], x), scale(k.d[i], z)))  # Tz(d) Tx(a)
         ca, sa = k.cos_alpha[i], k.sin_alpha[i]
         R = (x, add(scale(ca, y), scale(sa, z)), sub(scale(ca, z), scale(sa, y)))  # Rx(alpha)
+        R, p = cut((R, p))  # per link: each frame is computed once, not once per consumer
         rotations.append(R)
         origins.append(p)
-    return cut(Chain(tuple(rotations), tuple(origins)))
+    return Chain(tuple(rotations), tuple(origins))
 
 
 def point_jacobian(ch: Chain, p, upto: int):
@@ -159,7 +160,7 @@ def _inertia_times(links: Links, i: int, omega, v):
 def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=_same):
     """M(q) (rows, n x n, armature on the diagonal) by the composite-rigid-body algorithm and
     G(q) (n,) from the composite centres of mass. Equals ``robot.mass_matrix`` and
-    ``robot.gravity_torque``. ``cut`` is applied to the composite inertias."""
+    ``robot.gravity_torque``. ``cut`` is applied to each composite inertia."""
     n = k.n
     z, o = ch.axes, ch.origins[:-1]
     # composite mass, first moment and rotational inertia about the base origin of links j..n-1
@@ -175,8 +176,7 @@ def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=_same):
             m = m + acc[0]
             mc = add(mc, acc[1])
             IO = tuple(add(IO[r], acc[2][r]) for r in range(3))
-        acc = comp[i] = (m, mc, IO)
-    comp = cut(comp)
+        acc = comp[i] = cut((m, mc, IO))
     M = [[None] * n for _ in range(n)]
     G = []
     for j in range(n):
@@ -194,7 +194,8 @@ def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=_same):
 
 def velocity_product(ch: Chain, links: Links, w, cut=_same):
     """h(w) = C(q, w) w (n,) by RNEA with zero acceleration and no gravity; equals
-    ``robot.ArmTerms.velocity_product``. ``cut`` is applied to the link forces."""
+    ``robot.ArmTerms.velocity_product``. ``cut`` is applied to each link's velocity and
+    acceleration and to the link forces."""
     n = len(w)
     z, o = ch.axes, ch.origins[:-1]
     zero = (jnp.zeros_like(w[0]),) * 3
@@ -206,6 +207,7 @@ def velocity_product(ch: Chain, links: Links, w, cut=_same):
         omega, v = add(omega, sw), add(v, sv)  # V_i = V_{i-1} + S_i w_i
         alpha = add(alpha, cross(omega, sw))  # A_i = A_{i-1} + V_i x S_i w_i
         a = add(a, add(cross(omega, sv), cross(v, sw)))
+        omega, v, alpha, a = cut((omega, v, alpha, a))
         n_a, f_a = _inertia_times(links, i, alpha, a)
         n_v, f_v = _inertia_times(links, i, omega, v)
         # f_i = I A + V x* (I V)

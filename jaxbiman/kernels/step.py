@@ -180,7 +180,7 @@ def _joint_reference(p: Prepared, i, q_pred, path, t, c):
     JtJ = tuple(tuple(dot(J[r][0], J[c][0]) + dot(J[r][1], J[c][1]) for c in range(n))
                 for r in range(n))
     factor = c(cholesky(c(JtJ)))
-    solve = lambda x: cho_solve(factor, _jt(J, x))
+    solve = lambda x: cho_solve(factor, _jt(J, x), c)
     q = add(q_pred, solve(pose_err))  # Newton correction of the drift
     qd = solve(v + zeros)  # eq. (11)
     qdd = solve(sub(a + zeros, K.jacobian_rate_times(ch, qd)))  # eq. (12)
@@ -359,7 +359,7 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
         rhs = tuple(a + b_ + e - f - g - r for a, b_, e, f, g, r in
                     zip(tau_u[i], tau_hand, tau_ext, cq, G, fr, strict=True))  # eq. (6)
         factor, rhs = c((cholesky(M), rhs))
-        qdd = cho_solve(factor, rhs)
+        qdd = cho_solve(factor, rhs, c)
         qd_i = add(qd[i], scale(h, qdd))
         qd_new.append(qd_i)
         q_new.append(add(q[i], scale(h, qd_i)))
@@ -422,7 +422,7 @@ def failure(p: Prepared, state: State, candidate, err, t, c=K._same):
     dropped = distance_new >= 2 * p.ball.radius
     failed_now = state.alive & (unstable | dropped)
     code = jnp.where(unstable, UNSTABLE, DROPPED).astype(jnp.int32)
-    accept = state.alive & finite
+    accept = state.alive & ~unstable  # the last state within the limits (as the reference)
     old = (state.q, state.qd, state.ball, state.control)
     alive = state.alive & ~(unstable | dropped)
     # materialise the flags and the candidate once: each is consumed by every state scalar

@@ -88,16 +88,18 @@ def cholesky(A):
     return L
 
 
-def cho_solve(L, b):
-    """Solve L L^T x = b with the factor of :func:`cholesky`; b a tuple."""
+def cho_solve(L, b, cut=lambda v: v):
+    """Solve L L^T x = b with the factor of :func:`cholesky`; b a tuple. ``cut`` is applied
+    to the forward substitution and to the result (a fusion barrier, see ``kernels.xla``)."""
     n = len(L)
     y = []
     for i in range(n):
         y.append((b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    y = cut(tuple(y))
     x = [None] * n
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
-    return tuple(x)
+    return cut(tuple(x))
 
 
 def where(c, a, b):
