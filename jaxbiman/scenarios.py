@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import adaptation, control, trajectory
+from ._tree import is_concrete
 from .control import Controller
 from .disturbance import Push, Vibration
 from .payload import Ball
@@ -98,7 +99,13 @@ class Scenario:
         for key, value in changes.items():
             out = set_path(out, key.replace("__", "."), value)
         timing = any(k in ("control_dt", "trajectory__duration", "trajectory") for k in changes)
-        if timing and "n_steps" not in changes:
+        if timing and "n_steps" not in changes and is_concrete(out):
+            # the horizon is derived from these two: check them first (0 or nan would raise
+            # ZeroDivisionError or "cannot convert float NaN to integer" below)
+            _require("Scenario.control_dt", out.control_dt, lambda v: (v > 0) & (v <= 0.05),
+                     "(0, 0.05] s")
+            _require("Scenario.trajectory.duration", out.trajectory.duration, lambda v: v > 0,
+                     "(0, inf) s")
             out = dataclasses.replace(out, n_steps=_steps_for(out))
         return out
 
@@ -237,6 +244,7 @@ def validate(sc: Scenario) -> Scenario:
     _require("Scenario.ball.natural_length", b.natural_length, lambda v: v > 0, "(0, inf) m")
     _require("Scenario.ball.radius", b.radius, lambda v: v > 0, "(0, inf) m")
     two_r = 2 * _values(b.radius)
+    _require("Scenario.hand_distance", sc.hand_distance, lambda v: v > 0, "(0, 2r) m")
     p = _values(sc.hand_distance)
     if np.any(p <= 0) or np.any(p >= two_r):
         raise ValueError(

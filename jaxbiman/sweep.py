@@ -105,7 +105,16 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
 
     The result holds every :class:`~jaxbiman.metrics.Summary` field plus the axis values.
     """
-    conditions = grid(axes) if product else {k: np.asarray(v, float) for k, v in axes.items()}
+    if not axes:
+        raise ValueError("run_sweep: axes is empty; give at least one {dotted path: values}")
+    if product:
+        conditions = grid(axes)
+    else:
+        conditions = {k: np.asarray(v, float) for k, v in axes.items()}
+        lengths = {k: (len(v) if v.ndim else 0) for k, v in conditions.items()}
+        if len(set(lengths.values())) != 1 or 0 in lengths.values():
+            raise ValueError(f"run_sweep(product=False): every axis needs the same number (>= 1)"
+                             f" of values, got lengths {lengths}")
     n = len(next(iter(conditions.values())))
     batched, in_axes = batched_scenario(base, conditions)
     validate(batched)  # every condition, before anything compiles

@@ -180,6 +180,18 @@ def test_error_message_states_value_and_range():
         paper_scenario("task_space", hand_distance=0.5)
 
 
+@pytest.mark.parametrize("change, field", [
+    ({"hand_distance": float("nan")}, "Scenario.hand_distance"),
+    ({"control_dt": 0.0}, "Scenario.control_dt"),
+    ({"control_dt": float("nan")}, "Scenario.control_dt"),
+    ({"trajectory__duration": float("nan")}, "Scenario.trajectory.duration"),
+])
+def test_replace_and_validate_name_the_field_of_a_bad_value(change, field):
+    """Issue 8: these escaped as ZeroDivisionError, a NaN-to-int error or silence."""
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        jb.validate(paper_scenario("task_space", n_steps=5).replace(**change))
+
+
 def test_rollout_validates_a_replaced_scenario():
     sc = dataclasses.replace(paper_scenario("task_space", n_steps=10),
                              ball=jb.payload.Ball(mass=0.0))

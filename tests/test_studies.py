@@ -50,6 +50,14 @@ def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path
         sweep.run_sweep(base, {"vibration.amplitude": [1.0]}, out=tmp_path, chunk=2)
 
 
+def test_sweep_rejects_empty_and_unequal_axes(base):
+    with pytest.raises(ValueError, match="axes is empty"):
+        sweep.run_sweep(base, {})
+    with pytest.raises(ValueError, match="same number"):
+        sweep.run_sweep(base, {"vibration.amplitude": [0.0, 1.0, 2.0], "ball.mass": [1.0, 2.0]},
+                        product=False)
+
+
 def test_sweep_validates_every_condition_first(base):
     with pytest.raises(ValueError, match="ball.mass"):
         sweep.run_sweep(base, {"ball.mass": [1.0, -1.0]})
