@@ -44,6 +44,11 @@ def _info(args) -> int:
     print("fkine(qn) translation (m):", np.asarray(jb.fkine(arm, jb.QN))[:3, 3])
     print("gravity_torque(qn) (N m):", np.asarray(jb.gravity_torque(arm, jb.QN)))
     print("mass_matrix(qn) (kg m^2):\n", np.asarray(jb.mass_matrix(arm, jb.QN)))
+    import jax
+
+    devices = jax.devices()
+    print(f"JAX: {len(devices)} {devices[0].platform} device(s) (sweeps shard over them), "
+          f"float64 {'on' if jax.config.jax_enable_x64 else 'off'}")
     return 0
 
 

@@ -96,14 +96,30 @@ def test_cli_help_lists_the_subcommands(capsys):
 
 
 def test_cli_info_prints_the_model(capsys):
-    assert cli.main(["info"]) == 0
+    assert cli.main(["--no-cache", "info"]) == 0
     out = capsys.readouterr().out
     assert "31.6399" in out  # Corke's gravity load at qn, joint 2
 
 
+def test_cli_gives_jax_one_device_per_requested_core():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "jaxbiman.cli", "--no-cache", "--cpu-devices",
+                          "2", "info"], capture_output=True, text=True, check=True).stdout
+    assert "JAX: 2 cpu device(s)" in out and "float64 on" in out
+
+
+def test_cli_rejects_a_bad_device_count(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--cpu-devices", "0", "info"])
+    assert e.value.code == 2
+    assert "--cpu-devices must be >= 1" in capsys.readouterr().err
+
+
 def test_cli_sweep_writes_results(tmp_path, capsys):
     out = tmp_path / "sw"
-    code = cli.main(["sweep", "--scenario", "task_space", "--steps", "120",
+    code = cli.main(["--no-cache", "sweep", "--scenario", "task_space", "--steps", "120",
                      "--axis", "vibration.amplitude=0:10:2", "--out", str(out)])
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
