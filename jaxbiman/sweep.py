@@ -69,7 +69,7 @@ def _take(tree, axes, sl):
                                   is_leaf=lambda x: x is None)
 
 
-def _fingerprint(base: Scenario, conditions: dict, chunk: int) -> str:
+def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fast") -> str:
     h = hashlib.sha256()
     for leaf in jax.tree_util.tree_leaves(base):
         h.update(np.asarray(leaf).tobytes())
@@ -78,6 +78,8 @@ def _fingerprint(base: Scenario, conditions: dict, chunk: int) -> str:
         h.update(k.encode())
         h.update(np.asarray(v).tobytes())
     h.update(str(chunk).encode())
+    if engine != "reference":  # stores written before engines existed came from the reference
+        h.update(engine.encode())
     return h.hexdigest()[:16]
 
 
@@ -132,7 +134,7 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
         out = Path(out)
         chunk_dir = out / "chunks"
         chunk_dir.mkdir(parents=True, exist_ok=True)
-        fp = _fingerprint(base, conditions, chunk)
+        fp = _fingerprint(base, conditions, chunk, engine)
         meta = out / "sweep.json"
         if meta.exists() and json.loads(meta.read_text()).get("fingerprint") != fp:
             raise ValueError(f"{out} holds a different sweep; choose another --out or delete it")

@@ -50,6 +50,14 @@ def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path
         sweep.run_sweep(base, {"vibration.amplitude": [1.0]}, out=tmp_path, chunk=2)
 
 
+def test_a_store_is_not_resumed_with_the_other_engine(tmp_path):
+    small = paper_scenario("task_space", n_steps=20)
+    axes = {"vibration.amplitude": [0.0, 5.0]}
+    sweep.run_sweep(small, axes, out=tmp_path, engine="reference")
+    with pytest.raises(ValueError, match="different sweep"):
+        sweep.run_sweep(small, axes, out=tmp_path, engine="fast")
+
+
 def test_sweep_rejects_empty_and_unequal_axes(base):
     with pytest.raises(ValueError, match="axes is empty"):
         sweep.run_sweep(base, {})
