@@ -97,7 +97,9 @@ class Scenario:
         resets ``n_steps`` to one period unless ``n_steps`` is given too."""
         out = self
         for key, value in changes.items():
-            out = set_path(out, key.replace("__", "."), value)
+            path = key.replace("__", ".")
+            _check_replacement(self, path, value)
+            out = set_path(out, path, value)
         timing = any(k in ("control_dt", "trajectory__duration", "trajectory") for k in changes)
         if timing and "n_steps" not in changes and is_concrete(out):
             # the horizon is derived from these two: check them first (0 or nan would raise
@@ -116,6 +118,38 @@ def _steps_for(sc: Scenario) -> int:
 
 
 _STATIC = ("n_steps", "substeps")
+
+
+def _check_replacement(sc, path: str, value) -> None:
+    """What ``Scenario.replace`` accepts for ``path``: a sub-model of the same type where a
+    sub-model sits, a string or int for a static field, else a real number or array, and a
+    scalar where the field is a scalar (batches go through ``run_sweep`` or ``jax.vmap``)."""
+    name = f"Scenario.{path}"
+    head, _, last = path.rpartition(".")
+    parent = get_path(sc, head) if head else sc
+    if not dataclasses.is_dataclass(parent) or last not in {f.name for f in
+                                                            dataclasses.fields(parent)}:
+        return  # set_path raises the AttributeError naming the path
+    old = getattr(parent, last)
+    field = next(f for f in dataclasses.fields(parent) if f.name == last)
+    if field.metadata.get("static"):
+        return  # choices and sizes: validate() checks them
+    if dataclasses.is_dataclass(old):
+        if not isinstance(value, type(old)):
+            raise ValueError(f"{name} must be a {type(old).__name__}, got "
+                             f"{type(value).__name__} {value!r:.60}")
+        return
+    if isinstance(value, jax.core.Tracer):
+        return
+    if value is None or isinstance(value, (str, bytes)) or dataclasses.is_dataclass(value):
+        raise ValueError(f"{name} must be a real number or array, got "
+                         f"{type(value).__name__} {value!r:.60}")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be a real number or array, got dtype {arr.dtype}")
+    if np.ndim(old) == 0 and arr.ndim != 0:
+        raise ValueError(f"{name} must be a scalar (shape ()), got shape {arr.shape}; sweep "
+                         "over values with run_sweep or jax.vmap")
 
 
 def get_path(tree, path: str):

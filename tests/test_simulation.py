@@ -192,6 +192,19 @@ def test_replace_and_validate_name_the_field_of_a_bad_value(change, field):
         jb.validate(paper_scenario("task_space", n_steps=5).replace(**change))
 
 
+@pytest.mark.parametrize("change, message", [
+    ({"ball__mass": "heavy"}, r"Scenario\.ball\.mass must be a real number"),
+    ({"ball__mass": None}, r"Scenario\.ball\.mass must be a real number"),
+    ({"ball": 5.0}, r"Scenario\.ball must be a Ball"),
+    ({"ball__mass": [1.0, 2.0]}, r"Scenario\.ball\.mass must be a scalar"),
+    ({"vibration__amplitude": True}, r"Scenario\.vibration\.amplitude must be a real"),
+])
+def test_replace_rejects_values_of_the_wrong_kind(change, message):
+    """Issue 8: these escaped as JAX errors deep inside, or ran silently."""
+    with pytest.raises(ValueError, match=message):
+        paper_scenario("task_space", n_steps=5).replace(**change)
+
+
 def test_rollout_validates_a_replaced_scenario():
     sc = dataclasses.replace(paper_scenario("task_space", n_steps=10),
                              ball=jb.payload.Ball(mass=0.0))
