@@ -219,7 +219,7 @@ def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: 
     for size in sizes:
         batched, in_axes = sweep.batched_scenario(
             sc, {"vibration.amplitude": np.linspace(0.0, 20.0, size).astype(dtype)})
-        validate(batched)
+        validate(batched, batched=True)
         if sharding is not None and size % len(devices) == 0:
             batched = jax.tree_util.tree_map(
                 lambda x, a: x if a is None else jax.device_put(x, sharding), batched, in_axes,

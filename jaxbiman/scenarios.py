@@ -122,8 +122,8 @@ _STATIC = ("n_steps", "substeps")
 
 def _check_replacement(sc, path: str, value) -> None:
     """What ``Scenario.replace`` accepts for ``path``: a sub-model of the same type where a
-    sub-model sits, a string or int for a static field, else a real number or array, and a
-    scalar where the field is a scalar (batches go through ``run_sweep`` or ``jax.vmap``)."""
+    sub-model sits, a string or int for a static field, else a real number or array (an array
+    on a scalar field may be a batch for ``jax.vmap``; :func:`validate` checks shapes)."""
     name = f"Scenario.{path}"
     head, _, last = path.rpartition(".")
     parent = get_path(sc, head) if head else sc
@@ -147,9 +147,6 @@ def _check_replacement(sc, path: str, value) -> None:
     arr = np.asarray(value)
     if arr.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be a real number or array, got dtype {arr.dtype}")
-    if np.ndim(old) == 0 and arr.ndim != 0:
-        raise ValueError(f"{name} must be a scalar (shape ()), got shape {arr.shape}; sweep "
-                         "over values with run_sweep or jax.vmap")
 
 
 def get_path(tree, path: str):
@@ -258,13 +255,30 @@ def _validate_law(prefix, law: adaptation.AdaptiveLaw, n):
     _require(f"{prefix}.b", law.b, lambda v: v >= 0, "[0, inf)")
 
 
-def validate(sc: Scenario) -> Scenario:
+#: fields that hold one number per scenario (shape () unless batched).
+SCALAR_FIELDS = ("hand_distance", "control_dt", "ball.mass", "ball.stiffness", "ball.damping",
+                 "ball.natural_length", "ball.radius", "trajectory.duration",
+                 "vibration.amplitude", "vibration.frequency", "push.amplitude",
+                 "push.frequency", "controller.kappa", "controller.task.a", "controller.task.b",
+                 "controller.joint.a", "controller.joint.b", "limits.max_joint_speed",
+                 "limits.max_position_error", "arm.coulomb_velocity")
+
+
+def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
     """Check every value of a scenario; raise ``ValueError`` naming field, value and range.
 
-    Works on concrete (possibly batched) leaves; returns the scenario for chaining.
+    Works on concrete leaves; ``batched=True`` accepts leading batch axes (as built by
+    ``sweep.batched_scenario``), otherwise every scalar field must have shape (). Returns the
+    scenario for chaining.
     """
     if not isinstance(sc, Scenario):
         raise TypeError(f"expected a jaxbiman Scenario, got {type(sc).__name__}")
+    if not batched:
+        for path in SCALAR_FIELDS:
+            shape = np.shape(get_path(sc, path))
+            if shape != ():
+                raise ValueError(f"Scenario.{path} must be a scalar (shape ()), got shape "
+                                 f"{shape}; for many values use run_sweep or jax.vmap")
     _validate_arm(sc.arm)
     n = sc.arm.d.shape[-1]
     _require_shape("Scenario.q0", sc.q0, (2, n))

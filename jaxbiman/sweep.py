@@ -119,7 +119,7 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
                              f" of values, got lengths {lengths}")
     n = len(next(iter(conditions.values())))
     batched, in_axes = batched_scenario(base, conditions)
-    validate(batched)  # every condition, before anything compiles
+    validate(batched, batched=True)  # every condition, before anything compiles
     devices = jax.devices()
     chunk = max(len(devices), (min(chunk, n) + len(devices) - 1) // len(devices) * len(devices))
     n_chunks = (n + chunk - 1) // chunk

@@ -196,13 +196,19 @@ def test_replace_and_validate_name_the_field_of_a_bad_value(change, field):
     ({"ball__mass": "heavy"}, r"Scenario\.ball\.mass must be a real number"),
     ({"ball__mass": None}, r"Scenario\.ball\.mass must be a real number"),
     ({"ball": 5.0}, r"Scenario\.ball must be a Ball"),
-    ({"ball__mass": [1.0, 2.0]}, r"Scenario\.ball\.mass must be a scalar"),
     ({"vibration__amplitude": True}, r"Scenario\.vibration\.amplitude must be a real"),
 ])
 def test_replace_rejects_values_of_the_wrong_kind(change, message):
     """Issue 8: these escaped as JAX errors deep inside, or ran silently."""
     with pytest.raises(ValueError, match=message):
         paper_scenario("task_space", n_steps=5).replace(**change)
+
+
+def test_a_vector_on_a_scalar_field_is_refused_unless_batched():
+    sc = paper_scenario("task_space", n_steps=5).replace(ball__mass=[1.0, 2.0])
+    with pytest.raises(ValueError, match=r"Scenario\.ball\.mass must be a scalar"):
+        simulate.evaluate(sc)
+    jb.validate(sc, batched=True)  # a batch of two masses, as run_sweep builds
 
 
 def test_rollout_validates_a_replaced_scenario():
