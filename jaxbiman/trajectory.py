@@ -125,17 +125,18 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     Rb = jnp.asarray(base_rotation, dtype)
     zeros = jnp.zeros(3, dtype)
     p_ref, v, a = task_reference(traj, zeros, t)  # world-frame displacement from the start
-    R_all, p_all = robot._chain(arm, q_pred)
-    z, o, p_ee = R_all[:-1, :, 2], p_all[:-1], p_all[-1]
-    J = robot._point_jacobian(z, o, p_ee, arm.n)
-    pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee, -robot.rotation_error(R_all[-1], R0)])
+    frames = robot.link_frames(arm, q_pred)
+    p_ee = frames[-1, :3, 3]
+    J = robot.point_jacobian(frames, p_ee, arm.n)
+    pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee,
+                                -robot.rotation_error(frames[-1, :3, :3], R0)])
     # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
     factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
     solve = lambda x: cho_solve(factor, mtv(J, x))
     q = q_pred + solve(pose_err)  # Newton correction of the drift
     qd = solve(jnp.concatenate([Rb.T @ v, zeros]))  # eq. (11)
     xdd = jnp.concatenate([Rb.T @ a, zeros])
-    qdd = solve(xdd - robot._jacobian_rate_times(z, o, p_ee, qd))  # eq. (12)
+    qdd = solve(xdd - robot.jacobian_rate_times(frames, qd))  # eq. (12)
     return q + dt * qd + 0.5 * dt**2 * qdd, JointReference(q, qd, qdd)
 
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "rot_t", "matvec",
-           "matvec_t", "cholesky", "cho_solve", "where"]
+__all__ = ["split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "matvec",
+           "cholesky", "cho_solve", "where"]
 
 
 def split(x):
@@ -57,22 +57,9 @@ def rot(R, v):
     return tuple(x[i] * v[0] + y[i] * v[1] + z[i] * v[2] for i in range(3))
 
 
-def rot_t(R, v):
-    """R^T v for a rotation given by its columns."""
-    return tuple(dot(c, v) for c in R)
-
-
 def matvec(A, x):
     """A x for A given by rows."""
     return tuple(dot(row, x) for row in A)
-
-
-def matvec_t(A, x):
-    """A^T x for A given by rows: sum_i x_i A[i]."""
-    out = scale(x[0], A[0])
-    for xi, row in zip(x[1:], A[1:], strict=True):
-        out = add(out, scale(xi, row))
-    return out
 
 
 def cholesky(A):
