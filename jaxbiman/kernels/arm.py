@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .tuples import add, cross, dot, rot, scale, split, sub
+from .tuples import add, cross, dot, identity, rot, scale, split, sub
 
 __all__ = ["ArmConstants", "Chain", "Links", "constants", "chain", "ee_jacobian",
            "point_jacobian", "link_inertias", "mass_and_gravity", "velocity_product",
@@ -80,11 +80,7 @@ class Chain(NamedTuple):
         return tuple(R[2] for R in self.rotations[:-1])
 
 
-def _same(v):
-    return v
-
-
-def chain(k: ArmConstants, q, cut=_same) -> Chain:
+def chain(k: ArmConstants, q, cut=identity) -> Chain:
     """Standard DH chain T_i = T_{i-1} Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i);
     q a tuple of n angles (rad). Same arithmetic as ``robot.link_frames``.
 
@@ -133,7 +129,7 @@ class Links(NamedTuple):
     inertia: tuple
 
 
-def link_inertias(k: ArmConstants, ch: Chain, cut=_same) -> Links:
+def link_inertias(k: ArmConstants, ch: Chain, cut=identity) -> Links:
     """Centres of mass and R I R^T of every link (``cut`` applied to the result)."""
     coms, inertias = [], []
     for i in range(k.n):
@@ -157,7 +153,7 @@ def _inertia_times(links: Links, i: int, omega, v):
     return angular, linear
 
 
-def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=_same):
+def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=identity):
     """M(q) (rows, n x n, armature on the diagonal) by the composite-rigid-body algorithm and
     G(q) (n,) from the composite centres of mass. Equals ``robot.mass_matrix`` and
     ``robot.gravity_torque``. ``cut`` is applied to each composite inertia."""
@@ -192,7 +188,7 @@ def mass_and_gravity(k: ArmConstants, ch: Chain, links: Links, cut=_same):
     return tuple(tuple(r) for r in M), tuple(G)
 
 
-def velocity_product(ch: Chain, links: Links, w, cut=_same):
+def velocity_product(ch: Chain, links: Links, w, cut=identity):
     """h(w) = C(q, w) w (n,) by RNEA with zero acceleration and no gravity; equals
     ``robot.ArmTerms.velocity_product``. ``cut`` is applied to each link's velocity and
     acceleration and to the link forces."""

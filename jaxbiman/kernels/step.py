@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from .. import trajectory
 from . import arm as K
-from .tuples import add, cho_solve, cholesky, dot, matvec, merge, scale, split, sub, where
+from .tuples import add, cho_solve, cholesky, dot, identity, matvec, merge, scale, split, sub, where
 from .xla import advance, cut, token
 
 __all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
@@ -188,7 +188,7 @@ def _joint_reference(p: Prepared, i, q_pred, path, t, c):
     return q, qd, qdd, q_next
 
 
-def references(p: Prepared, reference, t, c=K._same) -> Reference:
+def references(p: Prepared, reference, t, c=identity) -> Reference:
     """Stage 1: the hands' task references and each arm's joint reference step at time t."""
     path = _task_path(p.traj, t)
     zero3 = (jnp.zeros_like(t),) * 3
@@ -219,7 +219,7 @@ def _kinematics(p: Prepared, i, q, c):
     return ch, links, K.ee_jacobian(ch), M, G
 
 
-def sensing(p: Prepared, q, qd, c=K._same) -> Sensed:
+def sensing(p: Prepared, q, qd, c=identity) -> Sensed:
     """Stage 2: kinematics and dynamics terms of both arms at the measured state."""
     kin = [_kinematics(p, i, q[i], c) for i in ARMS]
     ch, links, J, M, G = (tuple(k[f] for k in kin) for f in range(5))
@@ -285,7 +285,7 @@ class Torques(NamedTuple):
     joint: tuple
 
 
-def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=K._same):
+def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=identity):
     """Stage 3: C qd* by polarisation, both laws and the torques of both arms; also returns
     h(qd) = C qd for the physics. Equals ``control.step`` per arm."""
     new_ctrl, torques, coriolis = [], [], []
@@ -323,7 +323,7 @@ def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=K._sa
 # --------------------------------------------------------------------------- stage 4
 
 
-def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None, c=K._same):
+def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None, c=identity):
     """One semi-implicit Euler step of both arms and the ball; equals the engine's reference
     physics step. ``kin`` (per arm: chain, links, J, M, G) and ``coriolis`` (per arm C qd)
     when the controller computed them at the same state."""
@@ -367,7 +367,7 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
     return tuple(q_new), tuple(qd_new), (add(pos, scale(h, bv)), bv), f_hand
 
 
-def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed, coriolis, c=K._same):
+def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed, coriolis, c=identity):
     """Stage 4: ``substeps`` physics steps under the held torques; the first reuses the
     controller's kinematics. Returns (q, qd, ball) after the period and the hand forces of
     the first substep."""
@@ -407,7 +407,7 @@ def _flat(t):
     return [t]
 
 
-def failure(p: Prepared, state: State, candidate, err, t, c=K._same):
+def failure(p: Prepared, state: State, candidate, err, t, c=identity):
     """Stage 5: checks after the physics of the period, then freezing. ``candidate`` is
     (q, qd, ball, control) after the period. Returns the new :class:`State` (its reference
     set by the caller)."""

@@ -9,8 +9,13 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "matvec",
+__all__ = ["identity", "split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "matvec",
            "cholesky", "cho_solve", "where"]
+
+
+def identity(v):
+    """``v`` itself: the default ``cut`` of the kernels (no fusion barrier)."""
+    return v
 
 
 def split(x):
