@@ -1,20 +1,19 @@
 """jaxbiman: a differentiable JAX simulator of biomimetic adaptive bimanual control.
 
-Importing jaxbiman turns on float64 in JAX (``jax_enable_x64``); see the README for float32.
+Importing jaxbiman changes no global state. The paper's reference numbers are float64: enable it
+once, right after ``import jax`` and before any computation,
+``jax.config.update("jax_enable_x64", True)`` (the CLI does). Without it, scenarios are built in
+float32 and :func:`paper_scenario` warns once.
 """
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-from ._tree import cast_floating  # noqa: E402
-from .adaptation import AdaptiveLaw, AdaptiveState  # noqa: E402
-from .control import Controller  # noqa: E402
-from .disturbance import Push, Vibration  # noqa: E402
-from .metrics import Summary, summarise  # noqa: E402
-from .payload import Ball  # noqa: E402
-from .puma560 import QN, QR, QS, QZ, puma560  # noqa: E402
-from .robot import (  # noqa: E402
+from ._tree import cast_floating
+from .adaptation import AdaptiveLaw, AdaptiveState
+from .control import Controller
+from .disturbance import Push, Vibration
+from .metrics import Summary, summarise
+from .payload import Ball
+from .puma560 import QN, QR, QS, QZ, puma560
+from .robot import (
     Arm,
     ArmTerms,
     arm_terms,
@@ -28,11 +27,11 @@ from .robot import (  # noqa: E402
     make_arm,
     mass_matrix,
 )
-from .scenarios import PAPER_SCENARIOS, Limits, Scenario, paper_scenario, validate  # noqa: E402
-from .simulate import Log, evaluate, rollout  # noqa: E402
-from .sweep import run_sweep  # noqa: E402
-from .trajectory import MinimumJerk  # noqa: E402
-from .tuning import tune  # noqa: E402
+from .scenarios import PAPER_SCENARIOS, Limits, Scenario, paper_scenario, validate
+from .simulate import Log, evaluate, rollout
+from .sweep import run_sweep
+from .trajectory import MinimumJerk
+from .tuning import tune
 
 __version__ = "0.1.0"
 

@@ -920,6 +920,8 @@ def format_table(results: dict) -> str:
 if __name__ == "__main__":  # pragma: no cover
     import argparse
 
+    jax.config.update("jax_enable_x64", True)
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", default=None)

@@ -6,12 +6,8 @@ Only the live part of a run is drawn (a failed run stops at its failure time).
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")  # headless by default; notebooks may switch backends before importing
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "TASK_COLOURS"]

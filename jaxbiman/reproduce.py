@@ -93,8 +93,10 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
                      figures: bool = True, **overrides) -> dict:
     """Run the four paper scenarios, write figures, ``summary.json`` and ``summary.md`` to out.
 
-    Returns the JSON document as a dict. ``overrides`` go to :func:`paper_scenario`.
+    Returns the JSON document as a dict. ``overrides`` go to :func:`paper_scenario`. Turns on
+    float64 for the process (the reference numbers are float64): call it before other JAX work.
     """
+    jax.config.update("jax_enable_x64", True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     logs, summaries, configs = {}, {}, {}

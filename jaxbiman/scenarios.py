@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -174,6 +175,17 @@ def set_path(tree, path: str, value):
     return dataclasses.replace(tree, **{head: value})
 
 
+_WARNED = []
+
+
+def _warn_if_float32() -> None:
+    if not jax.config.jax_enable_x64 and not _WARNED:
+        _WARNED.append(True)
+        warnings.warn("jaxbiman: JAX runs in float32, the paper's reference numbers are float64; "
+                      "add jax.config.update('jax_enable_x64', True) right after importing jax",
+                      stacklevel=3)
+
+
 def paper_scenario(name: str, **overrides) -> Scenario:
     """One of the paper's four studies on the built-in defaults, with optional overrides.
 
@@ -197,6 +209,7 @@ def paper_scenario(name: str, **overrides) -> Scenario:
     elif name in ("task_space", "task_space_external"):
         ctrl = ctrl.without_joint()
     push = Push(amplitude=50.0, frequency=1.0) if name.endswith("_external") else Push()
+    _warn_if_float32()
     sc = Scenario(controller=ctrl, push=push, vibration=Vibration(10.0, 50.0))
     sc = sc.replace(**overrides) if overrides else sc
     validate(sc)

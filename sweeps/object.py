@@ -7,11 +7,14 @@ condition, whether claims (i)-(iv) hold (see jaxbiman.reproduce.claims).
 import argparse
 import sys
 
+import jax
 import numpy as np
 
 import jaxbiman as jb
 from jaxbiman.metrics import to_json
 from jaxbiman.reproduce import claims
+
+jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 
 
 def main(argv=None):

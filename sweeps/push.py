@@ -3,10 +3,13 @@
 import argparse
 import sys
 
+import jax
 import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import plots
+
+jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 
 
 def main(argv=None):

@@ -7,10 +7,13 @@ at 0.1 ms (substeps=10) under the 1 ms controller.
 import argparse
 import sys
 
+import jax
 import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import plots
+
+jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 
 
 def main(argv=None):

@@ -118,6 +118,27 @@ def test_cli_gives_jax_one_device_per_requested_core():
     assert "JAX: 2 cpu device(s)" in out and "float64 on" in out
 
 
+def test_importing_changes_no_global_state_and_float32_warns():
+    import subprocess
+    import sys
+
+    script = (
+        "import warnings, jax, matplotlib\n"
+        "backend = matplotlib.get_backend()\n"
+        "import jaxbiman as jb\n"
+        "import jaxbiman.plots\n"
+        "assert not jax.config.jax_enable_x64, 'import switched on float64'\n"
+        "assert matplotlib.get_backend() == backend, 'import switched the backend'\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    jb.paper_scenario('task_space'); jb.paper_scenario('task_space')\n"
+        "msgs = [str(x.message) for x in w if 'float32' in str(x.message)]\n"
+        "assert len(msgs) == 1, msgs\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
 def test_cli_rejects_a_bad_device_count(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["--cpu-devices", "0", "info"])
@@ -173,6 +194,7 @@ def test_sweep_shards_across_devices(tmp_path):
 
     script = (
         "import jax, numpy as np, json\n"
+        "jax.config.update('jax_enable_x64', True)\n"
         "from jaxbiman import run_sweep, paper_scenario\n"
         "assert jax.device_count() == 2, jax.devices()\n"
         "r = run_sweep(paper_scenario('task_space', n_steps=60),\n"
