@@ -37,7 +37,7 @@ _DROPPED, _UNSTABLE = 1, 2  # codes of metrics.FAILURE_NAMES
 _AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
 
 #: ``'fast'``: the scalar-tuple kernels of :mod:`jaxbiman.kernels`, built to vectorise under
-#: ``vmap`` (about 15x the reference per core at a batch of 1,024, but several times slower on
+#: ``vmap`` (11x the reference at a batch of 1,024 on one device, but several times slower on
 #: one unbatched rollout, where it compiles to thousands of tiny kernels); ``'reference'``: the
 #: readable array step :func:`reference_step` they equal; ``'auto'`` (default): ``'fast'`` when
 #: the scenario arrives batched by ``jax.vmap``, else ``'reference'``.
@@ -284,8 +284,9 @@ def _choose_engine(engine: str, scenario) -> str:
     return "fast" if is_vmapped(scenario) else "reference"
 
 
-def _fast_scan(sc: Scenario, body, carry0):
-    """Scan the fast kernel's control step; ``body(row, acc) -> (acc, out)`` folds each row."""
+def _fast_scan(sc: Scenario, body, carry0, state0: SimState):
+    """Scan body and initial carry of the fast kernel's control step from ``state0``;
+    ``body(row, acc) -> (acc, out)`` folds each row."""
     su = _setup(sc)
     prep = _kernel.prepare(sc, su.bases, su.p0, su.x0, su.R0, su.axis)
 
@@ -295,7 +296,7 @@ def _fast_scan(sc: Scenario, body, carry0):
         acc, out = body(row, acc)
         return (state, acc), out
 
-    return step, (_kernel.to_state(initial_state(sc)), carry0)
+    return step, (_kernel.to_state(state0), carry0)
 
 
 def _rollout(sc: Scenario, engine: str = "fast"):
@@ -303,9 +304,11 @@ def _rollout(sc: Scenario, engine: str = "fast"):
         su = _setup(sc)
         return jax.lax.scan(lambda s, k: reference_step(sc, su, s, k), initial_state(sc),
                             _scan_inputs(sc))
-    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row, Log)), ())
+    state0 = initial_state(sc)
+    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row, Log)), (),
+                              state0)
     (state, _), log = jax.lax.scan(step, carry0, _scan_inputs(sc))
-    return _kernel.from_state(state, initial_state(sc)), log
+    return _kernel.from_state(state, state0), log
 
 
 def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
@@ -324,7 +327,7 @@ def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
     else:
         body, carry0 = _fast_scan(
             sc, lambda row, acc: (_kernel.metrics_update(acc, row), None),
-            _kernel.metrics_init(acc0))
+            _kernel.metrics_init(acc0), initial_state(sc))
     if checkpoint or engine != "reference":
         # the fast kernels always rematerialise: their reverse mode compiles in 88 s instead of
         # 140 s and runs 1.4x faster (batch 64, measured), and the forward pass is unchanged
