@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "init", "update", "finalize", "summarise",
-           "to_json"]
+           "safe_sqrt", "to_json"]
 
 
 class Accumulator(NamedTuple):
@@ -93,6 +93,13 @@ class Summary:
         return [f.name for f in dataclasses.fields(self)]
 
 
+def safe_sqrt(x):
+    """sqrt(x) for x >= 0 whose gradient is 0, not NaN, at x = 0 (the "double where": the
+    inner ``where`` keeps sqrt's infinite slope at 0 out of the backward pass)."""
+    positive = x > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
+
+
 def init(n: int, dtype=float) -> Accumulator:
     """Empty accumulator for arms with n joints."""
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
@@ -105,8 +112,9 @@ def update(acc: Accumulator, row) -> Accumulator:
     """Fold one log row (a :class:`~jaxbiman.simulate.Log` slice) into the accumulator."""
     live = row.alive
     w = live.astype(acc.sum_eps2.dtype)
-    eps = jnp.linalg.norm(row.eps_x, axis=-1)
-    pos = jnp.linalg.norm(row.e_x[:, :3], axis=-1)
+    eps2 = jnp.sum(row.eps_x**2, axis=-1)
+    pos2 = jnp.sum(row.e_x[:, :3] ** 2, axis=-1)
+    eps, pos = safe_sqrt(eps2), safe_sqrt(pos2)  # finite gradients at zero error
     k, d, f = jnp.abs(row.stiffness_diag), jnp.abs(row.damping_diag), jnp.abs(row.force)
     keep_max = lambda old, new: jnp.where(live, jnp.maximum(old, new), old)
     tau_adaptive = row.tau_task + row.tau_joint
@@ -114,9 +122,9 @@ def update(acc: Accumulator, row) -> Accumulator:
     return Accumulator(
         count=acc.count + w,
         time=acc.time + w * row.dt,
-        sum_eps2=acc.sum_eps2 + w * eps**2,
+        sum_eps2=acc.sum_eps2 + w * eps2,
         max_eps=keep_max(acc.max_eps, eps),
-        sum_pos2=acc.sum_pos2 + w * pos**2,
+        sum_pos2=acc.sum_pos2 + w * pos2,
         max_pos=keep_max(acc.max_pos, pos),
         peak_k=keep_max(acc.peak_k, k),
         sum_k=acc.sum_k + w * k,
@@ -140,9 +148,9 @@ def finalize(acc: Accumulator) -> Summary:
         completed=acc.failure == 0,
         failure=acc.failure,
         failure_time_s=acc.failure_time,
-        rms_tracking_error=jnp.sqrt(acc.sum_eps2 / n),
+        rms_tracking_error=safe_sqrt(acc.sum_eps2 / n),  # 0 with a zero gradient if no step
         max_tracking_error=acc.max_eps,
-        rms_position_error_m=jnp.sqrt(acc.sum_pos2 / n),
+        rms_position_error_m=safe_sqrt(acc.sum_pos2 / n),
         max_position_error_m=acc.max_pos,
         peak_stiffness_diag=acc.peak_k,
         mean_abs_stiffness_diag=acc.sum_k / n,

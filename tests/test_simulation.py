@@ -134,6 +134,22 @@ def test_gradient_stays_finite_after_an_instability(override):
     assert np.all(np.isfinite(g)), g
 
 
+def test_gradient_is_finite_when_the_ball_drops_at_the_first_step():
+    """Found by the property test: a 229 m spring drops the ball at once, no step counts, the
+    RMS error is sqrt(0) = 0 and its plain gradient was NaN (now the safe sqrt's zero)."""
+    sc = paper_scenario("hybrid_external", n_steps=40, ball__natural_length=228.9,
+                        limits__max_joint_speed=43.0, limits__max_position_error=19.0)
+
+    def loss(margin):
+        return jnp.sum(simulate.evaluate(sc.replace(controller__margin=margin))
+                       .rms_tracking_error)
+
+    s = simulate.evaluate(sc)
+    assert int(s.failure) == 1 and float(s.rms_tracking_error[0]) == 0.0  # dropped at once
+    g = np.asarray(jax.grad(loss)(sc.controller.margin))
+    assert np.all(np.isfinite(g)), g
+
+
 def test_float32_agrees_with_float64_on_the_paper_scenario():
     """Full 4.8 s hybrid scenario; float32 is the accelerator path."""
     sc64 = paper_scenario("hybrid_external")

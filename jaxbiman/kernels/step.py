@@ -26,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import trajectory
+from .. import metrics, trajectory
 from . import arm as K
 from .tuples import add, cho_solve, cholesky, dot, identity, matvec, merge, scale, split, sub, where
 from .xla import advance, cut, token
@@ -524,8 +524,9 @@ def metrics_update(acc, row: Row):
     """Fold one row into a tuple-form ``metrics.Accumulator``; equals ``metrics.update``."""
     live = row.alive
     w = live.astype(jnp.result_type(row.dt))
-    eps = tuple(_norm(e) for e in row.eps_x)
-    pos = tuple(_norm(e[:3]) for e in row.e_x)
+    eps2 = tuple(dot(e, e) for e in row.eps_x)
+    pos2 = tuple(dot(e[:3], e[:3]) for e in row.e_x)
+    eps, pos = (tuple(metrics.safe_sqrt(x) for x in t) for t in (eps2, pos2))
     absd = lambda t: tuple(tuple(jnp.abs(x) for x in arm) for arm in t)
     k, d, f = absd(row.stiffness_diag), absd(row.damping_diag), absd(row.force)
 
@@ -546,9 +547,9 @@ def metrics_update(acc, row: Row):
     return acc.__class__(
         count=acc.count + w,
         time=acc.time + w * row.dt,
-        sum_eps2=acc_sum(acc.sum_eps2, tuple(e**2 for e in eps)),
+        sum_eps2=acc_sum(acc.sum_eps2, eps2),
         max_eps=keep_max(acc.max_eps, eps),
-        sum_pos2=acc_sum(acc.sum_pos2, tuple(e**2 for e in pos)),
+        sum_pos2=acc_sum(acc.sum_pos2, pos2),
         max_pos=keep_max(acc.max_pos, pos),
         peak_k=keep_max(acc.peak_k, k),
         sum_k=acc_sum(acc.sum_k, k),
