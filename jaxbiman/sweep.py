@@ -16,6 +16,7 @@ import itertools
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -83,12 +84,81 @@ def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fa
     return h.hexdigest()[:16]
 
 
-def _progress_bar(done, total, t0, width=30):
+def _progress_bar(done, total, elapsed, eta, width=30):
     frac = done / max(total, 1)
-    elapsed = time.perf_counter() - t0
-    eta = elapsed / frac - elapsed if frac > 0 else float("nan")
     bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-    return f"\r[{bar}] {done}/{total} conditions, {elapsed:6.1f} s elapsed, ETA {eta:6.1f} s"
+    return (f"[{bar}] {done}/{total} conditions, {elapsed:6.1f} s elapsed, "
+            f"ETA {eta:6.1f} s")
+
+
+class _Store:
+    """The on-disk chunk store of one sweep (``out/``): ``sweep.json`` (what is swept),
+    ``chunks/chunk_NNNNN.npz`` (one per chunk, each stamped with the sweep's fingerprint) and
+    ``results.npz`` (everything, once finished). Writes are atomic (temp file, then rename)."""
+
+    def __init__(self, out: Path, fingerprint: str, meta: dict):
+        self.out, self.fp = out, fingerprint
+        self.chunks = out / "chunks"
+        self.results = out / "results.npz"
+        path = out / "sweep.json"
+        if path.exists():
+            try:
+                found = json.loads(path.read_text()).get("fingerprint")
+            except (OSError, ValueError):
+                found = None  # unreadable: rewritten below
+            if found not in (None, fingerprint):
+                raise ValueError(f"{out} holds a different sweep; choose another --out or "
+                                 f"delete it")
+            if found == fingerprint:
+                return  # nothing to write (a finished store may sit on read-only media)
+        self.chunks.mkdir(parents=True, exist_ok=True)
+        _write_atomic(path, lambda f: f.write(json.dumps(dict(meta, fingerprint=fingerprint),
+                                                          indent=1).encode()))
+
+    def _read(self, path: Path) -> dict | None:
+        """A file's arrays if it exists and carries this sweep's fingerprint, else None (with a
+        warning naming the file when it is unreadable or belongs to another sweep)."""
+        if not path.exists():
+            return None
+        try:
+            with np.load(path) as f:
+                data = {k: f[k] for k in f.files}
+        except Exception as err:  # truncated or corrupt: zipfile, pickle and OS errors
+            warnings.warn(f"run_sweep: {path} is unreadable ({type(err).__name__}: {err}); "
+                          f"recomputing it", stacklevel=3)
+            return None
+        if str(data.pop("__fingerprint__", "")) != self.fp:
+            warnings.warn(f"run_sweep: {path} belongs to another sweep; recomputing it",
+                          stacklevel=3)
+            return None
+        return data
+
+    def chunk_path(self, c: int) -> Path:
+        return self.chunks / f"chunk_{c:05d}.npz"
+
+    def load_chunk(self, c: int) -> dict | None:
+        return self._read(self.chunk_path(c))
+
+    def save_chunk(self, c: int, part: dict) -> None:
+        self.chunks.mkdir(parents=True, exist_ok=True)
+        _write_npz(self.chunk_path(c), dict(part, __fingerprint__=self.fp))
+
+    def load_results(self) -> dict | None:
+        return self._read(self.results)
+
+    def save_results(self, result: dict) -> None:
+        _write_npz(self.results, dict(result, __fingerprint__=self.fp))
+
+
+def _write_atomic(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
+def _write_npz(path: Path, arrays: dict) -> None:
+    _write_atomic(path, lambda f: np.savez(f, **arrays))
 
 
 def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chunk: int = 256,
@@ -100,8 +170,12 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
         axes: ``{dotted path: values}``; with ``product=True`` the Cartesian grid of them, else
             equal-length per-condition values.
         out: folder for resumable results (``chunks/*.npz``, ``results.npz``, ``sweep.json``).
+            Every file carries the sweep's fingerprint: a chunk of another sweep is never
+            reused, a truncated or unreadable one is recomputed with a warning, and a finished
+            sweep is loaded without writing anything (read-only media work).
         chunk: conditions per compiled call (padded; a multiple of the device count is used).
-        progress: callable taking a string (a progress bar line), or None.
+        progress: callable taking one line of text: ``'compiling ...'`` before the compile,
+            then a bar line after each chunk (its ETA excludes compile time); or None.
         engine: ``'fast'`` (the batched kernels, default) or ``'reference'`` (the array step;
             same numbers to round-off), see :data:`jaxbiman.simulate.ENGINES`.
 
@@ -109,6 +183,8 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     """
     if not axes:
         raise ValueError("run_sweep: axes is empty; give at least one {dotted path: values}")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"run_sweep: chunk = {chunk!r} is out of range: allowed int >= 1")
     if product:
         conditions = grid(axes)
     else:
@@ -123,58 +199,70 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     devices = jax.devices()
     chunk = max(len(devices), (min(chunk, n) + len(devices) - 1) // len(devices) * len(devices))
     n_chunks = (n + chunk - 1) // chunk
-    fn = jax.jit(jax.vmap(lambda sc: evaluate(sc, engine=engine), in_axes=(in_axes,)))
+    axis_values = {f"axis:{k}": np.asarray(v) for k, v in conditions.items()}
+
+    store = None
+    if out is not None:
+        store = _Store(Path(out), _fingerprint(base, conditions, chunk, engine),
+                       {"n_conditions": n, "chunk": chunk, "product": product, "engine": engine,
+                        "axes": {k: np.asarray(v).tolist() for k, v in axes.items()}})
+        finished = store.load_results()
+        if finished is not None:
+            if progress:
+                progress(_progress_bar(n, n, 0.0, 0.0) + f" (loaded from {store.results})")
+            return finished
+
     sharding = None
     if len(devices) > 1:
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
 
-    chunk_dir = None
-    if out is not None:
-        out = Path(out)
-        chunk_dir = out / "chunks"
-        chunk_dir.mkdir(parents=True, exist_ok=True)
-        fp = _fingerprint(base, conditions, chunk, engine)
-        meta = out / "sweep.json"
-        if meta.exists() and json.loads(meta.read_text()).get("fingerprint") != fp:
-            raise ValueError(f"{out} holds a different sweep; choose another --out or delete it")
-        meta.write_text(json.dumps({"fingerprint": fp, "n_conditions": n, "chunk": chunk,
-                                    "axes": {k: np.asarray(v).tolist() for k, v in axes.items()},
-                                    "product": product}, indent=1))
+    def inputs(c):
+        idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)  # pad with the last
+        sub = _take(batched, in_axes, idx)
+        if sharding is not None:
+            sub = jax.tree_util.tree_map(
+                lambda x, a: x if a is None else jax.device_put(x, sharding), sub, in_axes,
+                is_leaf=lambda x: x is None)
+        return sub
 
-    parts = []
+    compiled = None
+    parts, computed, run_seconds = [], 0, 0.0
     t0 = time.perf_counter()
     for c in range(n_chunks):
         lo, hi = c * chunk, min((c + 1) * chunk, n)
-        path = chunk_dir / f"chunk_{c:05d}.npz" if chunk_dir is not None else None
-        if path is not None and path.exists():
-            with np.load(path) as f:
-                parts.append({k: f[k] for k in f.files})
-        else:
-            idx = np.minimum(np.arange(lo, lo + chunk), n - 1)  # pad with the last condition
-            sub = _take(batched, in_axes, idx)
-            if sharding is not None:
-                sub = jax.tree_util.tree_map(
-                    lambda x, a: x if a is None else jax.device_put(x, sharding), sub, in_axes,
-                    is_leaf=lambda x: x is None)
-            res = jax.device_get(fn(sub))
+        part = store.load_chunk(c) if store is not None else None
+        if part is None:
+            sub = inputs(c)
+            if compiled is None:  # compiled once, timed apart from the run
+                if progress:
+                    progress(f"compiling the {engine} engine for {chunk} conditions x "
+                             f"{base.n_steps} steps ...")
+                fn = jax.jit(jax.vmap(lambda sc: evaluate(sc, engine=engine),
+                                      in_axes=(in_axes,)))
+                compiled = fn.lower(sub).compile()
+            t = time.perf_counter()
+            res = jax.device_get(compiled(sub))
+            run_seconds += time.perf_counter() - t
+            computed += 1
             part = {f.name: np.asarray(getattr(res, f.name))[: hi - lo]
                     for f in dataclasses.fields(res)}
-            if path is not None:
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **part)
-                os.replace(tmp, path)
-            parts.append(part)
+            if store is not None:
+                store.save_chunk(c, part)
+        parts.append(part)
         if progress:
-            progress(_progress_bar(hi, n, t0))
+            left = sum(1 for k in range(c + 1, n_chunks)
+                       if store is None or not store.chunk_path(k).exists())
+            eta = run_seconds / computed * left if computed else 0.0
+            progress(_progress_bar(hi, n, time.perf_counter() - t0, eta))
     result = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    result.update({f"axis:{k}": np.asarray(v) for k, v in conditions.items()})
-    if out is not None:
-        np.savez(out / "results.npz", **result)
+    result.update(axis_values)
+    if store is not None:
+        store.save_results(result)
     return result
 
 
 def load_sweep(out: str | Path) -> dict:
     """Results of a finished sweep written by :func:`run_sweep`."""
     with np.load(Path(out) / "results.npz") as f:
-        return {k: f[k] for k in f.files}
+        return {k: f[k] for k in f.files if k != "__fingerprint__"}
