@@ -69,6 +69,26 @@ def _bench(args) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"wants an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"wants an integer >= 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"wants a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):  # also rejects nan
+        raise argparse.ArgumentTypeError(f"wants a finite number > 0, got {text!r}")
+    return value
+
+
 def _parse_axis(text: str):
     """'path=start:stop:num' (inclusive linspace) or 'path=v1,v2,...'."""
     import numpy as np
@@ -79,10 +99,20 @@ def _parse_axis(text: str):
     try:
         if ":" in values:
             start, stop, num = values.split(":")
+            if int(num) < 1:
+                raise ValueError(f"the number of values must be >= 1, got {num}")
             return path, np.linspace(float(start), float(stop), int(num))
         return path, np.array([float(v) for v in values.split(",")])
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"--axis {text!r}: {err}") from None
+
+
+def _summary_metrics() -> tuple:
+    import dataclasses
+
+    from .metrics import Summary
+
+    return tuple(f.name for f in dataclasses.fields(Summary))
 
 
 def _sweep(args) -> int:
@@ -91,21 +121,24 @@ def _sweep(args) -> int:
 
     import numpy as np
 
-    from . import plots
+    from . import plots, progress
     from .scenarios import paper_scenario
     from .sweep import run_sweep
 
+    names = [path for path, _ in args.axis]
+    twice = sorted({k for k in names if names.count(k) > 1})
+    if twice:
+        raise UsageError(f"--axis {twice[0]} is given more than once; give each path once")
+    axes = dict(args.axis)
     overrides = {"n_steps": args.steps} if args.steps else {}
     base = paper_scenario(args.scenario, substeps=args.substeps, **overrides)
-    axes = dict(args.axis)
     n = int(np.prod([len(v) for v in axes.values()]))
-    print(f"sweep of {args.scenario}: {n} conditions x {base.n_steps} control steps "
-          f"-> {args.out}", file=sys.stderr)
-    res = run_sweep(base, axes, out=args.out, chunk=args.chunk,
-                    progress=lambda m: print(m, end="", file=sys.stderr, flush=True))
-    print(file=sys.stderr)
+    show = progress.printer()
+    show(f"sweep of {args.scenario}: {n} conditions x {base.n_steps} control steps "
+         f"-> {args.out}")
+    res = run_sweep(base, axes, out=args.out, chunk=args.chunk, progress=show)
+    show.close()
     out = Path(args.out)
-    names = list(axes)
     fig = plots.fig_sweep(res, names[0], names[1] if len(names) > 1 else None, args.metric)
     fig.savefig(out / "sweep.png", dpi=110)
     rows = ["\t".join(names + ["completed", "failure_time_s", args.metric + "_mean"])]
@@ -124,14 +157,14 @@ def _tune(args) -> int:
     import json
     from pathlib import Path
 
-    from . import plots
+    from . import plots, progress
     from .scenarios import paper_scenario
     from .tuning import tune
 
     overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
     base = paper_scenario(args.scenario, **overrides)
     res = tune(base, args.param, steps=args.steps, learning_rate=args.lr,
-               progress=lambda m: print(m, file=sys.stderr, flush=True))
+               progress=progress.printer())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"scenario": args.scenario, "cost": res.cost.tolist(), "seconds": res.seconds,
@@ -149,73 +182,122 @@ def _tune(args) -> int:
     return 0
 
 
+class UsageError(ValueError):
+    """A mistake on the command line found after parsing (reported like argparse's)."""
+
+
+class _HELP(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help shows its default; options without a value default (None, flags)
+    say what happens in words instead of '(default: None)'."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False) or action.required:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a mistake is one line (no usage dump): ``jaxbiman sweep: error: ...``."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (one subcommand per study)."""
-    p = argparse.ArgumentParser(
-        prog="jaxbiman",
+    """The argument parser (one subcommand per study); every option's help shows its default."""
+    p = _Parser(
+        prog="jaxbiman", formatter_class=_HELP,
         description="Differentiable JAX simulator of biomimetic hybrid adaptive control of two "
                     "PUMA 560 arms carrying a vibrating ball (Smith et al.).")
-    p.add_argument("--cpu-devices", type=int, default=None, metavar="N",
+    p.add_argument("--cpu-devices", type=_positive_int, default=None, metavar="N",
                    help="XLA:CPU devices to shard batches over (default: one per core)")
     p.add_argument("--no-cache", action="store_true",
                    help=f"do not use the persistent compilation cache ({CACHE_DIR})")
+    p.add_argument("--debug", action="store_true",
+                   help="show the full traceback of an error (also: JAXBIMAN_DEBUG=1)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    info = sub.add_parser("info", help="print the arm model and a few reference values")
+    info = sub.add_parser("info", help="print the arm model and a few reference values",
+                          formatter_class=_HELP)
     info.add_argument("--no-armature", action="store_true", help="drop motor inertia Jm G^2")
     info.add_argument("--friction", action="store_true", help="include joint friction")
-    info.set_defaults(func=_info)
+    info.set_defaults(func=_info, parser=info)
     rep = sub.add_parser("reproduce", help="run the paper's studies (Secs. IV-V): figures, "
-                         "summary.md, summary.json")
-    rep.add_argument("--out", default="out/reproduce", help="output folder (default: %(default)s)")
+                         "summary.md, summary.json", formatter_class=_HELP)
+    rep.add_argument("--out", default="out/reproduce", help="output folder")
     rep.add_argument("--law-form", default="per_step", choices=["per_step", "continuous"],
                      help="adaptation law as printed per control step, or its rate form")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    rep.set_defaults(func=_reproduce)
+    rep.set_defaults(func=_reproduce, parser=rep)
     from .scenarios import PAPER_SCENARIOS
 
     sw = sub.add_parser("sweep", help="evaluate a scenario over a grid of parameters (vmap, "
-                        "resumable)")
-    sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS)
+                        "resumable)", formatter_class=_HELP)
+    sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS,
+                    help="paper scenario to start from")
     sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
                     metavar="PATH=VALUES", help="e.g. vibration.amplitude=0:20:21 or "
                     "vibration.frequency=50,100,200 (repeat for a grid)")
-    sw.add_argument("--steps", type=int, default=None, help="control steps (default: one period)")
-    sw.add_argument("--substeps", type=int, default=1, help="physics steps per control step")
-    sw.add_argument("--chunk", type=int, default=256, help="conditions per compiled call")
-    sw.add_argument("--metric", default="rms_tracking_error", help="metric to plot")
-    sw.add_argument("--out", default="out/sweep", help="output folder (default: %(default)s)")
-    sw.set_defaults(func=_sweep)
-    tu = sub.add_parser("tune", help="tune gains by gradient descent through the rollout")
-    tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS)
+    sw.add_argument("--steps", type=_positive_int, default=None,
+                    help="control steps (default: one period of the trajectory)")
+    sw.add_argument("--substeps", type=_positive_int, default=1,
+                    help="physics steps per control step")
+    sw.add_argument("--chunk", type=_positive_int, default=256,
+                    help="conditions per compiled call")
+    sw.add_argument("--metric", default="rms_tracking_error", choices=_summary_metrics(),
+                    metavar="METRIC", help="Summary field to plot and tabulate (any field of "
+                    "jaxbiman.Summary, e.g. effort, peak_stiffness_diag)")
+    sw.add_argument("--out", default="out/sweep", help="output folder")
+    sw.set_defaults(func=_sweep, parser=sw)
+    tu = sub.add_parser("tune", help="tune gains by gradient descent through the rollout",
+                        formatter_class=_HELP)
+    tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS,
+                    help="paper scenario to start from")
     tu.add_argument("--param", action="append", required=True, metavar="PATH",
                     help="gain to tune, e.g. controller.margin (repeatable)")
-    tu.add_argument("--steps", type=int, default=20, help="optimiser updates")
-    tu.add_argument("--lr", type=float, default=0.05, help="Adam step on log-gains")
-    tu.add_argument("--steps-horizon", type=int, default=None,
-                    help="control steps per rollout (default: one period)")
-    tu.add_argument("--out", default="out/tune", help="output folder (default: %(default)s)")
-    tu.set_defaults(func=_tune)
-    b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)")
+    tu.add_argument("--steps", type=_positive_int, default=20, help="optimiser updates")
+    tu.add_argument("--lr", type=_positive_float, default=0.05, help="Adam step on log-gains")
+    tu.add_argument("--steps-horizon", type=_positive_int, default=None,
+                    help="control steps per rollout (default: one period of the trajectory)")
+    tu.add_argument("--out", default="out/tune", help="output folder")
+    tu.set_defaults(func=_tune, parser=tu)
+    b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)",
+                       formatter_class=_HELP)
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats")
-    b.add_argument("--json", default=None, metavar="FILE", help="also write results as JSON")
-    b.set_defaults(func=_bench)
+    b.add_argument("--json", default=None, metavar="FILE",
+                   help="also write results as JSON (default: no file)")
+    b.set_defaults(func=_bench, parser=b)
     return p
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``jaxbiman`` console script."""
+    """Entry point of the ``jaxbiman`` console script.
+
+    A user's mistake (a bad value, an unknown field, an unwritable folder) prints one line,
+    ``jaxbiman COMMAND: error: ...``, and exits with code 2; ``--debug`` or ``JAXBIMAN_DEBUG=1``
+    shows the traceback instead. Ctrl-C exits with 130; finished sweep chunks stay on disk.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    if args.cpu_devices is not None and args.cpu_devices < 1:
-        parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
     if args.func is _bench:  # one device in this process (it starts its own for all cores), and
         configure_jax(args.cpu_devices or 1, None)  # compile times without the cache
     else:
         configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR)
-    return args.func(args)
+    debug = args.debug or os.environ.get("JAXBIMAN_DEBUG", "") not in ("", "0")
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"\njaxbiman {args.command}: interrupted (finished work is kept)", file=sys.stderr)
+        return 130
+    except (ValueError, AttributeError, OSError) as err:  # user errors, not bugs
+        if debug:
+            raise
+        message = " ".join(str(err).split()) or type(err).__name__
+        args.parser.exit(2, f"{args.parser.prog}: error: {message}\n")
 
 
 if __name__ == "__main__":

@@ -223,7 +223,15 @@ def _values(x):
     return np.asarray(x, dtype=float)
 
 
+def _traced(*xs) -> bool:
+    """True when a value is a tracer (inside ``jax.jit``): it is checked by value later, when
+    the caller's call is concrete (``evaluate`` validates concrete scenarios)."""
+    return any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
 def _require(name, x, ok, allowed):
+    if _traced(x):
+        return
     x = _values(x)
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{name} must be finite, got {x}")
@@ -248,7 +256,7 @@ def _validate_arm(arm: Arm):
                  "finite, |value| < 1e6")
     _require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
     _require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
-    eig = np.linalg.eigvalsh(_values(arm.inertia))
+    eig = np.zeros(1) if _traced(arm.inertia) else np.linalg.eigvalsh(_values(arm.inertia))
     if np.any(eig < -1e-12):
         link = int(np.argwhere(eig < -1e-12)[0][-2]) + 1
         raise ValueError(
@@ -304,13 +312,14 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
     _require("Scenario.ball.damping", b.damping, lambda v: v >= 0, "[0, inf) N s/m")
     _require("Scenario.ball.natural_length", b.natural_length, lambda v: v > 0, "(0, inf) m")
     _require("Scenario.ball.radius", b.radius, lambda v: v > 0, "(0, inf) m")
-    two_r = 2 * _values(b.radius)
     _require("Scenario.hand_distance", sc.hand_distance, lambda v: v > 0, "(0, 2r) m")
-    p = _values(sc.hand_distance)
-    if np.any(p <= 0) or np.any(p >= two_r):
+    if not _traced(b.radius, sc.hand_distance) and np.any(
+            _values(sc.hand_distance) >= 2 * _values(b.radius)):
+        p, two_r = np.broadcast_arrays(_values(sc.hand_distance), 2 * _values(b.radius))
+        i = np.argmax(np.ravel(p >= two_r))
         raise ValueError(
-            f"Scenario.hand_distance = {np.ravel(p)[0]:g} m is out of range: allowed (0, 2r) = "
-            f"(0, {np.ravel(two_r)[0]:g}) m, or the ball is dropped at once"
+            f"Scenario.hand_distance = {np.ravel(p)[i]:g} m is out of range: allowed (0, 2r) = "
+            f"(0, {np.ravel(two_r)[i]:g}) m, or the ball is dropped at once"
         )
     tr = sc.trajectory
     if tr.profile not in trajectory.PROFILES:
@@ -325,12 +334,14 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
         raise ValueError(f"Scenario.n_steps = {sc.n_steps!r} is out of range: allowed int >= 1")
     if not isinstance(sc.substeps, int) or sc.substeps < 1:
         raise ValueError(f"Scenario.substeps = {sc.substeps!r} is out of range: allowed int >= 1")
-    h = _values(sc.control_dt) / sc.substeps
-    fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
     for name, dist in (("vibration", sc.vibration), ("push", sc.push)):
         _require(f"Scenario.{name}.amplitude", dist.amplitude, lambda v: v >= 0, "[0, inf) N")
+        _require(f"Scenario.{name}.frequency", dist.frequency, lambda v: v >= 0, "[0, inf) Hz")
+        if _traced(sc.control_dt, dist.frequency):
+            continue
+        h = _values(sc.control_dt) / sc.substeps
+        fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
         f = _values(dist.frequency)
-        _require(f"Scenario.{name}.frequency", f, lambda v: v >= 0, "[0, inf) Hz")
         if np.any(f > fmax):
             need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
             raise ValueError(

@@ -38,7 +38,8 @@ class TuneResult:
     scenario: Scenario
     cost: np.ndarray  # (steps + 1,) cost before each update and after the last
     params: dict  # path -> (steps + 1, ...) gain values
-    seconds: float
+    seconds: float  # wall time of the updates, s
+    compile_seconds: float = 0.0  # wall time of compiling the gradient, s
 
 
 def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
@@ -55,8 +56,27 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         progress: callable taking one line of text per update.
     """
     validate(base)
+    if isinstance(paths, str):
+        raise ValueError(f"tune: paths must be a list of dotted paths, got the string "
+                         f"{paths!r}; write [{paths!r}]")
     paths = list(paths)
+    if len(set(paths)) != len(paths):
+        raise ValueError(f"tune: a path is given twice in {paths}")
+    if not paths:
+        raise ValueError("tune: paths is empty; name at least one gain, e.g. "
+                         "['controller.margin']")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"tune: steps = {steps!r} is out of range: allowed int >= 1")
+    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"tune: learning_rate = {learning_rate!r} is out of range: allowed "
+                         f"finite > 0")
     for p in paths:
+        value = get_path(base, p)
+        if not isinstance(value, (jax.Array, np.ndarray, float, int)) or isinstance(value, bool) \
+                or not np.issubdtype(np.asarray(value).dtype, np.floating):
+            raise ValueError(f"tune: {p} is not a real-valued gain (it holds "
+                             f"{type(value).__name__} {value!r:.40}); only array fields are "
+                             f"tuned, static choices and sub-models are not")
         if np.any(np.asarray(get_path(base, p)) <= 0):
             raise ValueError(f"tune: {p} must be > 0 to be tuned in log space, got "
                              f"{np.asarray(get_path(base, p))}")
@@ -75,6 +95,13 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
     value_and_grad = jax.jit(jax.value_and_grad(
         lambda th: cost(evaluate(with_gains(th), engine="reference"))))
+    if progress:
+        progress(f"compiling the gradient of the cost over {base.n_steps} control steps ...")
+    t0 = time.perf_counter()
+    value_and_grad = value_and_grad.lower(theta).compile()
+    compile_seconds = time.perf_counter() - t0
+    if progress:
+        progress(f"compiled in {compile_seconds:.1f} s")
     opt = optimizer or optax.adam(learning_rate)
     state = opt.init(theta)
     costs, history = [], {p: [] for p in paths}
@@ -85,7 +112,10 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         for p in paths:
             history[p].append(np.exp(np.asarray(theta[p])))
         if progress:
-            progress(f"step {i:3d}/{steps}: cost {float(value):.5f}")
+            elapsed = time.perf_counter() - t0
+            left = elapsed / (i + 1) * (steps - i)
+            progress(f"step {i:3d}/{steps}: cost {float(value):.5f}  "
+                     f"({elapsed:.1f} s, about {left:.0f} s left)")
         if i == steps:
             break
         if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
@@ -93,4 +123,5 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         updates, state = opt.update(grad, state, theta)
         theta = optax.apply_updates(theta, updates)
     return TuneResult(with_gains(theta), np.asarray(costs),
-                      {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0)
+                      {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0,
+                      compile_seconds)
