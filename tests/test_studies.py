@@ -27,7 +27,7 @@ def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path
 
     def interrupt(msg):
         calls.append(msg)
-        if len(calls) == 2:
+        if sum(m.startswith("[") for m in calls) == 2:  # after the second chunk's bar line
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
@@ -143,7 +143,7 @@ def test_cli_rejects_a_bad_device_count(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["--cpu-devices", "0", "info"])
     assert e.value.code == 2
-    assert "--cpu-devices must be >= 1" in capsys.readouterr().err
+    assert "--cpu-devices: wants an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_cli_sweep_writes_results(tmp_path, capsys):
@@ -210,3 +210,188 @@ def test_sweep_shards_across_devices(tmp_path):
                             {"vibration.amplitude": [0.0, 5.0, 10.0]}, chunk=3)
     assert sharded.shape == (3, 2)
     np.testing.assert_allclose(sharded, local["rms_tracking_error"], rtol=1e-10)
+
+
+# ----------------------------------------------------------------- issue 8: reliability
+
+
+def _tiny_sweep(out, **kw):
+    return sweep.run_sweep(paper_scenario("task_space", n_steps=20),
+                           {"vibration.amplitude": [0.0, 5.0, 10.0]}, out=out, chunk=1, **kw)
+
+
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
+    """A finished three-chunk store and its results."""
+    out = tmp_path_factory.mktemp("store")
+    return out, _tiny_sweep(out)
+
+
+def test_progress_says_compiling_and_prints_lines(tmp_path):
+    lines = []
+    _tiny_sweep(tmp_path, progress=lines.append)
+    assert lines[0].startswith("compiling the fast engine")
+    bars = [x for x in lines if x.startswith("[")]
+    assert len(bars) == 3 and not any("\r" in x for x in lines)  # one plain line per chunk
+    assert "3/3 conditions" in bars[-1]
+
+
+def test_progress_printer_overwrites_only_on_a_terminal():
+    import io
+
+    from jaxbiman import progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, expect in ((io.StringIO(), "compiling\n[#-] 1/2\n[##] 2/2\n"),
+                           (Tty(), "compiling\n\r[#-] 1/2\r[##] 2/2\n")):
+        show = progress.printer(stream)
+        for line in ("compiling", "[#-] 1/2", "[##] 2/2"):
+            show(line)
+        show.close()
+        assert stream.getvalue() == expect
+
+
+def test_a_chunk_of_another_sweep_or_a_broken_one_is_recomputed(tiny_store, tmp_path):
+    import shutil
+
+    src, expected = tiny_store
+    shutil.copytree(src, tmp_path, dirs_exist_ok=True)
+    (tmp_path / "sweep.json").unlink()  # the store forgets what it holds
+    (tmp_path / "results.npz").unlink()
+    other = tmp_path / "other"
+    sweep.run_sweep(paper_scenario("task_space", n_steps=20),
+                    {"vibration.amplitude": [7.0, 8.0, 9.0]}, out=other, chunk=1)
+    shutil.copy(other / "chunks" / "chunk_00001.npz", tmp_path / "chunks" / "chunk_00001.npz")
+    broken = tmp_path / "chunks" / "chunk_00002.npz"
+    broken.write_bytes(broken.read_bytes()[:100])  # truncated by a crash
+    with pytest.warns(UserWarning) as caught:
+        res = _tiny_sweep(tmp_path)
+    messages = " ".join(str(w.message) for w in caught)
+    assert "chunk_00001.npz belongs to another sweep" in messages
+    assert "chunk_00002.npz is unreadable" in messages
+    np.testing.assert_array_equal(res["rms_tracking_error"], expected["rms_tracking_error"])
+
+
+def test_a_finished_sweep_loads_from_read_only_media(tiny_store, monkeypatch):
+    import builtins
+    import errno
+    import pathlib
+
+    out, expected = tiny_store
+    real_open = builtins.open
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    def guarded_open(file, mode="r", *args, **kwargs):
+        if any(c in mode for c in "wax+"):
+            read_only()
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", guarded_open)
+    monkeypatch.setattr(sweep.os, "replace", read_only)
+    monkeypatch.setattr(pathlib.Path, "mkdir", read_only)
+    lines = []
+    res = _tiny_sweep(out, progress=lines.append)
+    assert "loaded from" in lines[-1] and not any(x.startswith("compiling") for x in lines)
+    for k, v in expected.items():
+        np.testing.assert_array_equal(res[k], v)
+
+
+def test_tune_rejects_bad_arguments(base):
+    for kwargs, match in [
+        (dict(paths="controller.margin"), "list of dotted paths"),
+        (dict(paths=["controller.margin_space"]), "controller.margin_space is not a real"),
+        (dict(paths=["controller.margin"], steps=0), "steps = 0"),
+        (dict(paths=["controller.margin"], learning_rate=float("nan")), "learning_rate = nan"),
+        (dict(paths=["controller.margin"], learning_rate=-1.0), "learning_rate = -1.0"),
+        (dict(paths=["controller.margin", "controller.margin"]), "given twice"),
+        (dict(paths=[]), "paths is empty"),
+    ]:
+        paths = kwargs.pop("paths")
+        with pytest.raises(ValueError, match=match):
+            tuning.tune(base, paths, **kwargs)
+
+
+def test_paper_scenario_works_under_jit_with_traced_overrides():
+    import jax
+
+    def rms(amplitude, distance):
+        sc = paper_scenario("task_space", n_steps=20, vibration__amplitude=amplitude,
+                            hand_distance=distance)
+        return simulate.evaluate(sc).rms_tracking_error
+
+    traced = jax.jit(rms)(10.0, 0.48)
+    np.testing.assert_allclose(traced, rms(10.0, 0.48), rtol=1e-12)
+
+
+def _cli_error(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--no-cache"] + argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 2, err
+    return err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["sweep", "--steps", "0", "--axis", "ball.mass=1,2"], "--steps: wants an integer >= 1"),
+    (["sweep", "--axis", "ball.mass=1,2", "--axis", "ball.mass=3"], "more than once"),
+    (["sweep", "--axis", "ball.mass=1,2", "--metric", "rms"], "--metric: invalid choice"),
+    (["sweep", "--axis", "ball.mass=1:2:0"], "number of values must be >= 1"),
+    (["sweep", "--steps", "10", "--axis", "ball.mas=1,2"], "no field 'mas'"),
+    (["sweep", "--steps", "10", "--axis", "ball.mass=-1,2"], "Scenario.ball.mass"),
+    (["tune", "--param", "controller.margin", "--steps", "0"], "--steps: wants an integer"),
+    (["tune", "--param", "controller.margin", "--steps-horizon", "0"], "--steps-horizon"),
+    (["tune", "--param", "controller.margin", "--lr", "nan"], "--lr: wants a finite number"),
+    (["tune", "--param", "controller.margin_space", "--steps", "1", "--steps-horizon", "5"],
+     "controller.margin_space is not a real"),
+])
+def test_cli_user_errors_are_one_line_and_exit_2(argv, words, capsys):
+    line = _cli_error(argv, capsys)
+    assert line.startswith(f"jaxbiman {argv[0]}: error:") and words in line, line
+
+
+def test_cli_debug_shows_the_traceback():
+    with pytest.raises(ValueError, match="Scenario.ball.mass"):
+        cli.main(["--no-cache", "--debug", "sweep", "--steps", "10", "--axis",
+                  "ball.mass=-1,2"])
+
+
+def test_cli_help_shows_every_default(capsys):
+    for command, default in (("sweep", "(default: 256)"), ("tune", "(default: 0.05)"),
+                             ("reproduce", "(default: out/reproduce)")):
+        with pytest.raises(SystemExit):
+            cli.main([command, "--help"])
+        assert default in " ".join(capsys.readouterr().out.split())
+
+
+def test_sweep_scripts_write_quick_runs_apart(monkeypatch):
+    import importlib.util
+    from pathlib import Path
+
+    import jaxbiman
+
+    outs = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_sweep(base, axes, *, out, **kw):
+        outs.append(out)
+        raise Stop
+
+    monkeypatch.setattr(jaxbiman, "run_sweep", fake_sweep)
+    for name in ("vibration", "push", "object"):
+        path = Path(__file__).parents[1] / "sweeps" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(f"sweep_{name}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        for argv in (["--quick"], []):
+            with pytest.raises(Stop):
+                module.main(argv)
+    assert [str(o).split("/")[2] for o in outs] == [
+        "vibration-quick", "vibration", "push-quick", "push", "object-quick", "object"]
