@@ -16,7 +16,9 @@ that implicit update exactly. With ``h`` the step scale:
 ``form='per_step'`` (h = 1, the paper as written: Q per control step) or ``form='continuous'``
 (h = dt: the rate law dX/dt = Q (.) - gamma X, Q per second, backward Euler).
 Eq. (20) omits the transpose on eps_x e_x; jaxbiman uses the outer product as in eq. (17)
-(PAPER_NOTES 7), so off-diagonal and negative diagonal entries of K and D can appear.
+(PAPER_NOTES 7), so off-diagonal and negative diagonal entries of K and D can appear;
+``product='diagonal'`` reads it element-wise instead (K and D stay diagonal, entry i driven by
+eps_i e_i).
 """
 
 from __future__ import annotations
@@ -29,9 +31,12 @@ import jax.numpy as jnp
 
 from ._algebra import mv
 
-__all__ = ["AdaptiveLaw", "AdaptiveState", "FORMS", "init", "forgetting", "update", "feedback"]
+__all__ = ["AdaptiveLaw", "AdaptiveState", "FORMS", "PRODUCTS", "init", "forgetting", "update",
+           "feedback"]
 
 FORMS = ("per_step", "continuous")
+#: eq. (20)'s eps_x e_x: the outer product eps e^T (as eq. (17)) or element-wise (diagonal K, D).
+PRODUCTS = ("outer", "diagonal")
 
 
 @jax.tree_util.register_dataclass
@@ -47,6 +52,7 @@ class AdaptiveLaw:
         b: () forgetting factor shape, eq. (18), 1/|eps|^2.
         mask: (n,) row mask Gamma, eq. (32); ones for the full law.
         form: static, ``'per_step'`` or ``'continuous'``.
+        product: static, ``'outer'`` (eps e^T, K and D full) or ``'diagonal'`` (eps_i e_i).
     """
 
     q_force: jax.Array
@@ -56,6 +62,7 @@ class AdaptiveLaw:
     b: jax.Array = 3.0
     mask: jax.Array = dataclasses.field(default_factory=lambda: jnp.ones(6))
     form: str = dataclasses.field(default="per_step", metadata=dict(static=True))
+    product: str = dataclasses.field(default="outer", metadata=dict(static=True))
 
 
 class AdaptiveState(NamedTuple):
@@ -91,8 +98,14 @@ def update(law: AdaptiveLaw, state: AdaptiveState, e, ed, eps, dt) -> AdaptiveSt
     g = law.mask
     denom = 1.0 + h * gamma * g
     force = (state.force + h * g * law.q_force * eps) / denom  # eq. (17)/(20) feedforward
-    drive_k = (g * law.q_stiffness)[:, None] * jnp.outer(eps, e)
-    drive_d = (g * law.q_damping)[:, None] * jnp.outer(eps, ed)
+    if law.product == "outer":
+        drive_k = (g * law.q_stiffness)[:, None] * jnp.outer(eps, e)
+        drive_d = (g * law.q_damping)[:, None] * jnp.outer(eps, ed)
+    elif law.product == "diagonal":
+        drive_k = jnp.diag(g * law.q_stiffness * eps * e)
+        drive_d = jnp.diag(g * law.q_damping * eps * ed)
+    else:
+        raise ValueError(f"AdaptiveLaw.product must be one of {PRODUCTS}, got {law.product!r}")
     stiffness = (state.stiffness + h * drive_k) / denom[:, None]  # eq. (17)/(20) stiffness
     damping = (state.damping + h * drive_d) / denom[:, None]  # eq. (17)/(20) damping
     return AdaptiveState(force, stiffness, damping)

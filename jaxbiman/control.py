@@ -27,6 +27,7 @@ __all__ = [
     "Errors",
     "Torques",
     "MARGIN_SPACES",
+    "RIGHT_REFERENCES",
     "paper_task_law",
     "paper_joint_law",
     "init",
@@ -35,6 +36,9 @@ __all__ = [
 ]
 
 MARGIN_SPACES = ("joint", "task")
+#: eq. (13): the right hand's task reference from the left hand's planned path, or from the
+#: measured left hand (leader-follower).
+RIGHT_REFERENCES = ("planned", "measured")
 
 
 def paper_task_law(form: str = "per_step") -> AdaptiveLaw:
@@ -74,6 +78,10 @@ class Controller:
         joint: joint-space law, eqs. (17)/(32) (zero gains switch it off).
         margin_space: static; ``'joint'`` (L eps with joint eps, as the text says) or
             ``'task'`` (J^T L eps_x), PAPER_NOTES 10.
+        right_reference: static; eq. (13) builds the right hand's task reference X*_R from
+            x_L(t): ``'planned'`` (the left hand's reference path, as x_L* everywhere else) or
+            ``'measured'`` (the measured left hand pose and twist, leader-follower). The
+            joint reference q*_R (eq. (11)) is integrated from the planned path in both.
     """
 
     kappa: jax.Array = 20.0
@@ -83,6 +91,7 @@ class Controller:
     task: AdaptiveLaw = dataclasses.field(default_factory=paper_task_law)
     joint: AdaptiveLaw = dataclasses.field(default_factory=lambda: _zero_gains(paper_joint_law()))
     margin_space: str = dataclasses.field(default="joint", metadata=dict(static=True))
+    right_reference: str = dataclasses.field(default="planned", metadata=dict(static=True))
 
     def without_task(self) -> Controller:
         """A copy with the task-space law switched off (zero gains)."""

@@ -268,6 +268,9 @@ def _validate_arm(arm: Arm):
 def _validate_law(prefix, law: adaptation.AdaptiveLaw, n):
     if law.form not in adaptation.FORMS:
         raise ValueError(f"{prefix}.form must be one of {adaptation.FORMS}, got {law.form!r}")
+    if law.product not in adaptation.PRODUCTS:
+        raise ValueError(f"{prefix}.product must be one of {adaptation.PRODUCTS}, got "
+                         f"{law.product!r}")
     size = 6 if prefix.endswith("task") else n
     for f in ("q_force", "q_stiffness", "q_damping", "mask"):
         _require_shape(f"{prefix}.{f}", getattr(law, f), (size,))
@@ -365,6 +368,9 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
     if c.margin_space not in control.MARGIN_SPACES:
         raise ValueError(f"Scenario.controller.margin_space must be one of "
                          f"{control.MARGIN_SPACES}, got {c.margin_space!r}")
+    if c.right_reference not in control.RIGHT_REFERENCES:
+        raise ValueError(f"Scenario.controller.right_reference must be one of "
+                         f"{control.RIGHT_REFERENCES}, got {c.right_reference!r}")
     _validate_law("Scenario.controller.task", c.task, n)
     _validate_law("Scenario.controller.joint", c.joint, n)
     _require("Scenario.limits.max_joint_speed", sc.limits.max_joint_speed, lambda v: v > 0,

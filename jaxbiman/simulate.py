@@ -187,8 +187,15 @@ def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
     x = su.bases + terms.origins[:, -1]
     R = terms.rotations[:, -1]
     xd = _mv(terms.jacobian, state.qd)
+    R_ref = su.R0
+    if sc.controller.right_reference == "measured":
+        # eq. (13) with the measured left hand (leader-follower): X*_R keeps the start offset
+        # and relative orientation to the left hand, Xdot*_R is the left hand's twist
+        x_ref = x_ref.at[1].set(x[0] + su.x0[1] - su.x0[0])
+        xd_ref = xd_ref.at[1].set(xd[0])
+        R_ref = R_ref.at[1].set(R[0] @ su.R0[0].T @ su.R0[1])
     err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
-        sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, su.R0, xd_ref
+        sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, R_ref, xd_ref
     )
     # h(w) = C(q, qd) w at w = qd + qd*, qd, qd*: C qd* by polarisation, C qd for the physics
     speeds = jnp.stack([state.qd + ref.qd, state.qd, ref.qd], axis=1)  # (2, 3, n)

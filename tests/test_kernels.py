@@ -120,7 +120,10 @@ def _variants():
     out = {name: jb.paper_scenario(name, n_steps=SHORT) for name in jb.PAPER_SCENARIOS}
     base = jb.paper_scenario("hybrid_external", n_steps=SHORT // 3, substeps=3,
                              law_form="continuous", arm=jb.puma560(friction=True))
-    ctrl = dataclasses.replace(base.controller, margin_space="task")
+    diagonal = lambda law: dataclasses.replace(law, product="diagonal")
+    ctrl = dataclasses.replace(base.controller, margin_space="task", right_reference="measured",
+                               task=diagonal(base.controller.task),
+                               joint=diagonal(base.controller.joint))
     push = dataclasses.replace(base.push, point="elbow")
     out["options"] = base.replace(controller=ctrl, push=push, n_steps=SHORT // 3)
     return out

@@ -189,6 +189,24 @@ def test_update_satisfies_the_implicit_law_as_written():
     assert np.all(np.asarray(s1.stiffness)[2:] == 0)  # masked rows never adapt
 
 
+def test_element_wise_reading_of_eq20_keeps_k_and_d_diagonal():
+    """product='diagonal' (PAPER_NOTES 7): the diagonal follows the same implicit law as the
+    outer product's diagonal, and no off-diagonal entry ever appears."""
+    rng = np.random.default_rng(3)
+    outer, diagonal = _law("per_step"), _law("per_step", product="diagonal")
+    s_o = s_d = adaptation.init(6)
+    for _ in range(5):
+        e, ed = jnp.asarray(rng.normal(size=6)), jnp.asarray(rng.normal(size=6))
+        eps = ed + 20 * e
+        s_o = adaptation.update(outer, s_o, e, ed, eps, 1e-3)
+        s_d = adaptation.update(diagonal, s_d, e, ed, eps, 1e-3)
+        for full, diag in ((s_o.stiffness, s_d.stiffness), (s_o.damping, s_d.damping)):
+            np.testing.assert_allclose(np.diag(diag), np.diag(full), rtol=1e-12)
+            assert np.all(np.asarray(diag)[~np.eye(6, dtype=bool)] == 0)
+        np.testing.assert_allclose(s_d.force, s_o.force, rtol=1e-12)
+    assert np.any(np.asarray(s_o.stiffness)[~np.eye(6, dtype=bool)] != 0)
+
+
 def test_forgetting_factor_eq18():
     eps = jnp.array([0.1, 0.2, 0, 0, 0, 0])
     assert float(adaptation.forgetting(eps, 0.2, 3.0)) == pytest.approx(0.2 / (1 + 3 * 0.05))

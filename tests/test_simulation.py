@@ -241,3 +241,17 @@ def test_non_finite_and_numpy_integer_overrides():
         paper_scenario("task_space", arm__d=jnp.full(6, jnp.inf))
     sc = paper_scenario("task_space", n_steps=np.int64(100))
     assert sc.n_steps == 100 and isinstance(sc.n_steps, int)
+
+
+def test_leader_follower_reference_follows_the_measured_left_hand():
+    """Controller.right_reference='measured' (eq. (13) with the measured x_L): the right hand's
+    logged task reference is the left hand's measured position plus the start offset, its
+    reference twist the left hand's twist; the left hand's reference is unchanged."""
+    sc = paper_scenario("task_space_external", n_steps=200)
+    planned = simulate.rollout(sc)
+    follow = simulate.rollout(sc.replace(controller__right_reference="measured"))
+    offset = np.asarray(planned.x[0, 1] - planned.x[0, 0])
+    np.testing.assert_allclose(follow.x_ref[:, 1], follow.x[:, 0] + offset, atol=1e-12)
+    np.testing.assert_allclose(follow.xd_ref[:, 1], follow.xd[:, 0], atol=1e-12)
+    np.testing.assert_allclose(follow.x_ref[:, 0], planned.x_ref[:, 0], atol=1e-12)
+    assert not np.allclose(follow.x[:, 1], planned.x[:, 1], atol=1e-6)  # it does act

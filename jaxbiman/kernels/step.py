@@ -28,7 +28,20 @@ import jax.numpy as jnp
 
 from .. import metrics, trajectory
 from . import arm as K
-from .tuples import add, cho_solve, cholesky, dot, identity, matvec, merge, scale, split, sub, where
+from .tuples import (
+    add,
+    cho_solve,
+    cholesky,
+    dot,
+    identity,
+    matvec,
+    merge,
+    rot,
+    scale,
+    split,
+    sub,
+    where,
+)
 from .xla import advance, cut, token
 
 __all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
@@ -52,6 +65,8 @@ class Prepared(NamedTuple):
     task: object  # AdaptiveLaw with tuple leaves (static form kept)
     joint: object
     margin_space: str
+    right_reference: str  # Controller.right_reference
+    R_rel: tuple  # R0_L^T R0_R (columns): the right hand's start orientation seen from the left
     ball: object  # Ball with scalar leaves
     vib: object
     push: object  # Push with tuple leaves
@@ -64,7 +79,7 @@ class Prepared(NamedTuple):
 def _law(law):
     return law.__class__(q_force=split(law.q_force), q_stiffness=split(law.q_stiffness),
                          q_damping=split(law.q_damping), a=law.a, b=law.b,
-                         mask=split(law.mask), form=law.form)
+                         mask=split(law.mask), form=law.form, product=law.product)
 
 
 def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
@@ -80,7 +95,9 @@ def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
         R0=tuple(cols(R0[i]) for i in ARMS), axis=split(axis),
         dt=jnp.asarray(sc.control_dt).astype(dtype), kappa=jnp.asarray(c.kappa).astype(dtype),
         margin=split(jnp.asarray(c.margin).astype(dtype)), task=_law(cast(c.task)),
-        joint=_law(cast(c.joint)), margin_space=c.margin_space, ball=cast(sc.ball),
+        joint=_law(cast(c.joint)), margin_space=c.margin_space,
+        right_reference=c.right_reference, R_rel=cols(jnp.asarray(R0[0]).T @ R0[1]),
+        ball=cast(sc.ball),
         vib=cast(sc.vibration),
         push=push.__class__(amplitude=push.amplitude, frequency=push.frequency,
                             direction=split(push.direction), joint_mask=split(push.joint_mask),
@@ -267,8 +284,11 @@ def adapt(law, state, e, ed, eps, dt):
         denom = 1.0 + h * gamma * g
         force.append((F[r] + h * g * law.q_force[r] * eps[r]) / denom)
         gk, gd = g * law.q_stiffness[r], g * law.q_damping[r]
-        stiff.append(tuple((Ks[r][c] + h * (gk * (eps[r] * e[c]))) / denom for c in range(n)))
-        damp.append(tuple((Ds[r][c] + h * (gd * (eps[r] * ed[c]))) / denom for c in range(n)))
+        drives = range(n) if law.product == "outer" else (r,)  # 'diagonal': K, D stay diagonal
+        stiff.append(tuple((Ks[r][c] + h * (gk * (eps[r] * e[c]))) / denom if c in drives
+                           else Ks[r][c] / denom for c in range(n)))
+        damp.append(tuple((Ds[r][c] + h * (gd * (eps[r] * ed[c]))) / denom if c in drives
+                          else Ds[r][c] / denom for c in range(n)))
     return tuple(force), tuple(stiff), tuple(damp)
 
 
@@ -479,8 +499,13 @@ def control_step(p: Prepared, state: State, k):
     # the reference is cut on its own: it stays unbatched when only the disturbances are swept
     ref = c(references(p, state.reference, t, c))
     sensed = sensing(p, state.q, state.qd, c)
+    R_ref = p.R0
+    if p.right_reference == "measured":  # eq. (13) from the measured left hand
+        offset = sub(p.x0[1], p.x0[0])
+        ref = ref._replace(x=(ref.x[0], add(sensed.x[0], offset)), xd=(ref.xd[0], sensed.xd[0]))
+        R_ref = (R_ref[0], tuple(rot(sensed.R[0], col) for col in p.R_rel))
     err = tuple(errors(p.kappa, state.q[i], state.qd[i], ref.q[i], ref.qd[i], sensed.x[i],
-                       sensed.R[i], sensed.xd[i], ref.x[i], p.R0[i], ref.xd[i]) for i in ARMS)
+                       sensed.R[i], sensed.xd[i], ref.x[i], R_ref[i], ref.xd[i]) for i in ARMS)
     sensed, err = c((sensed, err))
     ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, state.qd, c))
     tau_u = tuple(tq.total for tq in torques)
