@@ -57,6 +57,13 @@ def _reproduce(args) -> int:
 
     run_reproduction(args.out, law_form=args.law_form, figures=not args.no_figures,
                      progress=lambda m: print(m, flush=True))
+    if args.readings:
+        from .readings import run_readings
+
+        print("readings matrix: the four studies under each reading of the paper's "
+              "ambiguities", flush=True)
+        run_readings(args.out, progress=lambda m: print(m, flush=True))
+        print(f"wrote {args.out}/readings.md, readings.json", flush=True)
     return 0
 
 
@@ -227,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--law-form", default="per_step", choices=["per_step", "continuous"],
                      help="adaptation law as printed per control step, or its rate form")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rep.add_argument("--readings", action="store_true",
+                     help="also run the readings matrix: the claims under each reading of the "
+                          "paper's ambiguities (readings.md, readings.json; about a minute)")
     rep.set_defaults(func=_reproduce, parser=rep)
     from .scenarios import PAPER_SCENARIOS
 

@@ -8,13 +8,14 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from . import metrics, plots
+from . import metrics, plots, robot
 from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario
 from .simulate import rollout
 
-__all__ = ["scenario_config", "claims", "run_reproduction", "format_table"]
+__all__ = ["scenario_config", "claims", "effort_shares", "run_reproduction", "format_table"]
 
 
 def scenario_config(sc) -> dict:
@@ -32,18 +33,29 @@ def _ratio(a, b):
 
 
 def claims(s: dict) -> list[dict]:
-    """The paper's claims (i)-(iv) against the measured summaries (``to_json`` dicts)."""
+    """The paper's claims (i)-(iv) against the measured summaries (``to_json`` dicts).
+
+    Each claim is a dict: ``claim`` (the paper's words), ``measured`` (one line), ``holds``
+    (bool) and ``figures`` (the numbers behind the verdict: ratios are task space / hybrid);
+    claim (iii) adds ``ten_times`` and claim (iv) ``adaptive_holds`` (the adaptive terms alone).
+    """
     na, ts, te, hy = (s[k] for k in PAPER_SCENARIOS)
     rms = lambda d: float(np.mean(d["rms_tracking_error"]))
-    xyz = lambda d, key: float(np.mean(np.asarray(d[key])[:, :3]))
-    k_peak = _ratio(xyz(te, "peak_stiffness_diag"), xyz(hy, "peak_stiffness_diag"))
-    d_peak = _ratio(xyz(te, "peak_damping_diag"), xyz(hy, "peak_damping_diag"))
-    k_mean = _ratio(xyz(te, "mean_abs_stiffness_diag"), xyz(hy, "mean_abs_stiffness_diag"))
-    d_mean = _ratio(xyz(te, "mean_abs_damping_diag"), xyz(hy, "mean_abs_damping_diag"))
+    per_axis = lambda d, key: np.mean(np.asarray(d[key])[:, :3], axis=0)  # x, y, z over arms
+    xyz = lambda d, key: float(np.mean(per_axis(d, key)))
+    ratios = {}
+    for name, key in (("peak_K", "peak_stiffness_diag"), ("peak_D", "peak_damping_diag"),
+                      ("mean_K", "mean_abs_stiffness_diag"), ("mean_D", "mean_abs_damping_diag")):
+        ratios[name] = _ratio(xyz(te, key), xyz(hy, key))
+        ratios[name + "_xyz"] = [_ratio(a, b) for a, b in zip(per_axis(te, key),
+                                                             per_axis(hy, key), strict=True)]
+    k_peak, d_peak, k_mean, d_mean = (ratios[k] for k in ("peak_K", "peak_D", "mean_K",
+                                                          "mean_D"))
     eff = _ratio(np.sum(te["effort"]), np.sum(hy["effort"]))
     adapt = _ratio(np.sum(te["adaptive_effort"]), np.sum(hy["adaptive_effort"]))
     fail = na["failure"] or "none"
     when = f" at {na['failure_time_s']:.3f} s" if na["failure_time_s"] is not None else ""
+    both = te["completed"] and hy["completed"]
     return [
         dict(claim="(i) without adaptation the task fails; task-space adaptation completes it "
                    "with small tracking error (Fig. 4)",
@@ -51,23 +63,54 @@ def claims(s: dict) -> list[dict]:
                       f"{'completed' if ts['completed'] else 'failed'}, "
                       f"RMS ||eps_x|| {rms(ts):.3f}, RMS position error "
                       f"{1e3 * float(np.mean(ts['rms_position_error_m'])):.1f} mm",
-             holds=(not na["completed"]) and ts["completed"]),
+             holds=(not na["completed"]) and ts["completed"],
+             figures=dict(no_adaptation_failure=na["failure"],
+                          no_adaptation_failure_time_s=na["failure_time_s"],
+                          task_space_completed=ts["completed"], task_space_rms_eps=rms(ts),
+                          task_space_rms_position_mm=1e3 * float(
+                              np.mean(ts["rms_position_error_m"])))),
         dict(claim="(ii) under the external push, hybrid control tracks better than task space "
                    "alone (Fig. 7)",
              measured=f"RMS ||eps_x|| task space {rms(te):.3f} vs hybrid {rms(hy):.3f} "
                       f"(ratio {_ratio(rms(te), rms(hy)):.2f})",
-             holds=te["completed"] and hy["completed"] and rms(hy) < rms(te)),
+             holds=both and rms(hy) < rms(te),
+             figures=dict(task_failure=te["failure"], task_failure_time_s=te["failure_time_s"],
+                          hybrid_failure=hy["failure"],
+                          hybrid_failure_time_s=hy["failure_time_s"],
+                          rms_task=rms(te), rms_hybrid=rms(hy),
+                          rms_ratio=_ratio(rms(te), rms(hy)))),
         dict(claim="(iii) hybrid adapted stiffness and damping are lower, 'by more than ten "
                    "times' (Fig. 8)",
              measured=f"task/hybrid ratio, x-y-z mean: peak K {k_peak:.2f}x, peak D "
                       f"{d_peak:.2f}x, time-mean K {k_mean:.2f}x, time-mean D {d_mean:.2f}x",
-             holds=k_peak > 1 and d_peak > 1,
-             ten_times=min(k_peak, d_peak) > 10),
+             holds=both and k_peak > 1 and d_peak > 1,
+             ten_times=both and min(k_peak, d_peak) > 10,
+             figures=ratios),
         dict(claim="(iv) hybrid control needs less effort than task space alone (Figs. 8-9)",
              measured=f"integral ||tau_u||^2 dt task/hybrid {eff:.2f}x; adaptive terms only "
                       f"{adapt:.2f}x",
-             holds=eff > 1),
+             holds=both and eff > 1, adaptive_holds=both and adapt > 1,
+             figures=dict(effort_ratio=eff, adaptive_effort_ratio=adapt)),
     ]
+
+
+def effort_shares(sc: Scenario, log) -> dict:
+    """Where the effort integral_0^T ||tau_u||^2 dt goes, as shares of it (summed over both arms):
+    gravity G(q), the adapted feedforward terms (task space J^T(-F_x), joint space -tau_sh),
+    gravity and feedforward together, the basic controller (eq. (14)) and the adaptive terms
+    (tau_x + tau_j). Parts overlap and partly cancel, so shares need not add up to 1."""
+    q = log.q.reshape(-1, sc.arm.n)
+    gravity = jax.vmap(lambda qi: robot.gravity_torque(sc.arm, qi))(q).reshape(log.q.shape)
+    J = jax.vmap(lambda qi: robot.jacobian(sc.arm, qi))(q).reshape(log.q.shape[:2] + (6, -1))
+    task_ff = -jnp.einsum("tajn,taj->tan", J, log.force)  # bases are not rotated: world = base
+    joint_ff = -log.joint_force
+    live = np.asarray(log.alive, float)[:, None, None]
+    total = float(np.sum(live * np.asarray(log.tau) ** 2))
+    share = lambda x: float(np.sum(live * np.asarray(x) ** 2)) / total
+    return dict(gravity=share(gravity), task_feedforward=share(task_ff),
+                joint_feedforward=share(joint_ff),
+                gravity_and_feedforward=share(gravity + task_ff + joint_ff),
+                basic=share(log.tau_basic), adaptive=share(log.tau_task + log.tau_joint))
 
 
 def format_table(summaries: dict) -> str:
@@ -112,7 +155,11 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
         status = "completed" if d["completed"] else f"{d['failure']} at {d['failure_time_s']:.3f} s"
         progress(f"[{i}/{len(PAPER_SCENARIOS)}] {name:20s} {status:20s} "
                  f"({sc.n_steps} steps in {elapsed:.2f} s incl. compile)")
-    doc = {"scenarios": summaries, "claims": claims(summaries), "config": configs}
+    shares = {name: effort_shares(paper_scenario(name, law_form=law_form, **overrides),
+                                  logs[name])
+              for name in ("task_space_external", "hybrid_external")}
+    doc = {"scenarios": summaries, "claims": claims(summaries), "effort_shares": shares,
+           "config": configs}
     (out / "summary.json").write_text(json.dumps(doc, indent=1))
     table = format_table(summaries)
     claim_lines = ["| claim | measured | holds |", "|---|---|---|"]
@@ -120,9 +167,20 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
         mark = "yes" if c["holds"] else "no"
         if "ten_times" in c:
             mark += "; more than 10x: " + ("yes" if c["ten_times"] else "no")
+        if "adaptive_holds" in c:
+            mark += "; adaptive terms alone: " + ("yes" if c["adaptive_holds"] else "no")
         claim_lines.append(f"| {c['claim']} | {c['measured']} | {mark} |")
+    share_lines = ["| scenario | gravity | adapted feedforward (task; joint) | gravity + "
+                   "feedforward | basic, eq. (14) | adaptive terms |", "|---|---|---|---|---|---|"]
+    for name, f in shares.items():
+        share_lines.append(
+            f"| {name} | {f['gravity']:.0%} | {f['task_feedforward']:.0%}; "
+            f"{f['joint_feedforward']:.0%} | {f['gravity_and_feedforward']:.0%} | "
+            f"{f['basic']:.0%} | {f['adaptive']:.0%} |")
     md = ("# jaxbiman reproduction\n\n## Outcomes\n\n" + table + "\n\n## The paper's claims\n\n"
-          + "\n".join(claim_lines) + "\n")
+          + "\n".join(claim_lines)
+          + "\n\n## Effort: shares of the integral of ||tau_u||^2 dt (both arms)\n\n"
+          + "\n".join(share_lines) + "\n")
     (out / "summary.md").write_text(md)
     if figures:
         progress("writing figures")
