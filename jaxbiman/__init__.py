@@ -6,7 +6,6 @@ once, right after ``import jax`` and before any computation,
 float32 and :func:`paper_scenario` warns once.
 """
 
-from ._tree import cast_floating
 from .adaptation import AdaptiveLaw, AdaptiveState
 from .control import Controller
 from .disturbance import Push, Vibration
@@ -31,6 +30,7 @@ from .scenarios import PAPER_SCENARIOS, Limits, Scenario, paper_scenario, valida
 from .simulate import Log, evaluate, rollout
 from .sweep import run_sweep
 from .trajectory import MinimumJerk
+from .trees import cast_floating
 from .tuning import tune
 
 __version__ = "0.1.0"

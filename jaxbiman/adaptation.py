@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._algebra import mv
+from .linalg import mv
 
 __all__ = ["AdaptiveLaw", "AdaptiveState", "FORMS", "PRODUCTS", "init", "forgetting", "update",
            "feedback"]

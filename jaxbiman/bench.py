@@ -34,10 +34,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import robot, simulate, sweep, trajectory
-from ._algebra import mv, spd_solve
-from ._tree import cast_floating
+from .linalg import mv, spd_solve
 from .puma560 import QN, puma560
 from .scenarios import paper_scenario, validate
+from .trees import cast_floating
 
 __all__ = [
     "run_bench",

@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 
 from . import adaptation, robot
-from ._algebra import mtv, mv
 from .adaptation import AdaptiveLaw, AdaptiveState
+from .linalg import mtv, mv
 
 __all__ = [
     "Controller",

@@ -8,7 +8,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from ._algebra import mtv
+from .linalg import mtv
 
 __all__ = ["Vibration", "Push", "internal_forces", "external_wrench", "external_torque"]
 

@@ -28,10 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._algebra import dot as _dot
-from ._algebra import mtv as _mtv
-from ._algebra import mv as _mv
-from ._algebra import spd_solve as _spd_solve
+from .linalg import dot as _dot
+from .linalg import mtv as _mtv
+from .linalg import mv as _mv
+from .linalg import spd_solve as _spd_solve
 
 __all__ = [
     "Arm",

@@ -17,13 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import adaptation, control, trajectory
-from ._tree import is_concrete
 from .control import Controller
 from .disturbance import Push, Vibration
 from .payload import Ball
 from .puma560 import QN, puma560
 from .robot import Arm
 from .trajectory import MinimumJerk
+from .trees import is_concrete
 
 __all__ = [
     "Limits",

@@ -20,14 +20,14 @@ import jax
 import jax.numpy as jnp
 
 from . import control, metrics, robot, trajectory
-from ._algebra import mv as _mv
-from ._algebra import spd_solve
-from ._tree import is_concrete, is_vmapped
 from .disturbance import external_torque, internal_forces
 from .kernels import step as _kernel
+from .linalg import mv as _mv
+from .linalg import spd_solve
 from .metrics import FAILURE_NAMES
 from .payload import BallState, hand_forces
 from .scenarios import Scenario, validate
+from .trees import is_concrete, is_vmapped
 
 __all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "reference_step",
            "rollout", "evaluate"]

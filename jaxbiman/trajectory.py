@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import robot
-from ._algebra import cho_solve, cholesky, mtv
+from .linalg import cho_solve, cholesky, mtv
 
 __all__ = [
     "MinimumJerk",

@@ -198,7 +198,7 @@ def test_fusion_cut_is_the_identity_and_survives_xla():
 
 
 def test_vmapped_calls_are_detected_for_the_auto_engine():
-    from jaxbiman._tree import is_vmapped
+    from jaxbiman.trees import is_vmapped
 
     seen = []
     probe = lambda x: seen.append(is_vmapped(x)) or x

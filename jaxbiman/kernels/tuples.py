@@ -69,7 +69,7 @@ def matvec(A, x):
 
 def cholesky(A):
     """Lower factor L[i][j] (j <= i) of a symmetric positive-definite A (rows; only the lower
-    triangle is read). Same operations, in the same order, as ``jaxbiman._algebra.cholesky``."""
+    triangle is read). Same operations, in the same order, as ``jaxbiman.linalg.cholesky``."""
     n = len(A)
     L = [[None] * n for _ in range(n)]
     for j in range(n):

@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["cast_floating", "is_concrete", "is_vmapped"]
+
 
 def cast_floating(tree, dtype):
     """Cast every floating leaf of ``tree`` to ``dtype`` (e.g. ``jnp.float32`` for accelerators).

@@ -6,6 +6,8 @@ into a few loops, while each tiny (batched) dot becomes a separate, slow call.
 
 import jax.numpy as jnp
 
+__all__ = ["mv", "mtv", "dot", "cholesky", "cho_solve", "spd_solve"]
+
 
 def mv(A, x):
     """A @ x over the last two axes of A: (..., i, j) x (..., j) -> (..., i)."""
