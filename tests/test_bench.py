@@ -56,9 +56,10 @@ def test_batch_axes_maps_only_the_batched_leaf():
 
 
 def test_pinocchio_row_says_how_to_install(monkeypatch):
-    monkeypatch.setattr(bench, "_import_pinocchio", lambda: None)
-    cfg = dataclasses.replace(bench._QUICK, repeats=1, pin_steps=20)
-    section = bench._bench_pinocchio(cfg, progress=lambda msg: None)
+    for module in (bench.sections, bench.timing):  # where the bench asks for Pinocchio
+        monkeypatch.setattr(module, "import_pinocchio", lambda: None)
+    cfg = dataclasses.replace(bench.QUICK, repeats=1, pin_steps=20)
+    section = bench.sections.bench_pinocchio(cfg, progress=lambda msg: None)
     assert section["pinocchio"] == {"error": bench.PIN_MISSING}
     table = bench.format_table(
         {"mode": "quick", "environment": bench.environment(), "pinocchio": section}

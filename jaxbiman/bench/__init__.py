@@ -1,0 +1,105 @@
+"""Benchmarks of the simulator on the machine it runs on (``jaxbiman bench [--quick] [--json F]``).
+
+Sections (each timed after a warm-up, median of several repeats, ``jax.block_until_ready``):
+
+1. one paper rollout (``hybrid_external``, 4800 control steps of two arms): compile and run
+   time of the metrics-only evaluate and of the rollout with its log;
+2. batched throughput: ``vmap`` of the evaluate over scenarios that differ in vibration
+   amplitude, for several batch sizes, on a shorter horizon;
+3. one gradient through the rollout, d(sum rms_tracking_error)/d(controller.task.q_stiffness):
+   compile and run time relative to the forward pass, and XLA's memory analysis, plain and
+   with ``jax.checkpoint`` around the scan body;
+4. the dynamics alone (mass matrix, inverse and forward dynamics, the fused ``arm_terms``):
+   one jitted call, per call inside a jitted scan, per element of a ``vmap`` over 4096 q;
+5. Pinocchio side by side: one PUMA 560 under computed-torque control, semi-implicit Euler at
+   1 ms for 4800 steps, as a Python loop over Pinocchio and as a jitted ``lax.scan`` over
+   jaxbiman; the Pinocchio model is built from the same DH rows and checked first.
+
+``run_bench`` returns every number as a JSON-able dict; ``format_table`` renders it.
+
+The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (the five
+sections), ``computed_torque`` (section 5's job on jaxbiman), ``pin_adapter`` (the Pinocchio
+side) and ``tables`` (Markdown).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+import jax
+import numpy as np
+
+from .computed_torque import ct_job_jax, ct_reference
+from .config import FULL, PIN_MISSING, QUICK, Config
+from .pin_adapter import build_pinocchio_model, check_pinocchio_model, ct_job_pinocchio
+from .sections import (
+    batch_rows,
+    bench_batch,
+    bench_dynamics,
+    bench_grad,
+    bench_pinocchio,
+    bench_rollout,
+)
+from .tables import format_table
+from .timing import environment
+
+__all__ = [
+    "run_bench",
+    "format_table",
+    "environment",
+    "batch_rows",
+    "build_pinocchio_model",
+    "check_pinocchio_model",
+    "ct_reference",
+    "ct_job_jax",
+    "ct_job_pinocchio",
+    "Config",
+    "QUICK",
+    "FULL",
+    "PIN_MISSING",
+]
+
+
+SECTIONS = (
+    ("rollout", "1/5 one paper rollout (hybrid_external, two arms)"),
+    ("batch", "2/5 batched throughput (vmap over vibration amplitude)"),
+    ("gradient", "3/5 gradient through the rollout"),
+    ("dynamics", "4/5 dynamics per call"),
+    ("pinocchio", "5/5 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+)
+
+
+def run_bench(quick: bool = False, json_path: str | None = None, progress=print) -> dict:
+    """Run every section and return the results (also written to ``json_path`` if given).
+
+    ``quick`` uses fewer repeats, smaller batches and shorter horizons for the batch and
+    gradient sections; ``progress(msg)`` is called before each section.
+    """
+    cfg = QUICK if quick else FULL
+    results = {"mode": "quick" if quick else "full", "environment": environment(),
+               "config": dataclasses.asdict(cfg)}
+    runners = {
+        "rollout": lambda: bench_rollout(cfg),
+        "batch": lambda: bench_batch(cfg, progress),
+        "gradient": lambda: bench_grad(cfg, progress),
+        "dynamics": lambda: bench_dynamics(cfg, progress),
+        "pinocchio": lambda: bench_pinocchio(cfg, progress),
+    }
+    t0 = time.perf_counter()
+    for key, title in SECTIONS:
+        progress(title)
+        results[key] = runners[key]()
+    results["total_s"] = time.perf_counter() - t0
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(results, f, indent=2, default=json_default)
+    return results
+
+
+def json_default(x):
+    """``json.dump`` fallback for numpy and JAX values."""
+    if isinstance(x, (np.generic, jax.Array)):
+        return np.asarray(x).tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")

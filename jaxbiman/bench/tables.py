@@ -1,0 +1,149 @@
+"""Markdown tables of a bench result."""
+
+from __future__ import annotations
+
+__all__ = ["table", "format_table"]
+
+def table(headers, rows) -> str:
+    cells = [[str(c) for c in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
+              for i, h in enumerate(headers)]
+    line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |"
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    return "\n".join([line(headers), sep, *(line(r) for r in cells)])
+
+
+def _s(x) -> str:
+    return "-" if x is None else f"{x:.3g} s" if x >= 0.1 else f"{1e3 * x:.3g} ms"
+
+
+def _n(x) -> str:
+    return "-" if x is None else f"{x:,.0f}"
+
+
+def _us(x) -> str:
+    return "-" if x is None else f"{x:.2f}" if x < 100 else f"{x:.0f}"
+
+
+def _mib(m, key="temp_size_in_bytes") -> str:
+    return "n/a" if not m else f"{m[key] / 2**20:.1f} MiB"
+
+
+def format_table(results: dict) -> str:
+    """Markdown tables of a :func:`run_bench` result."""
+    env = results["environment"]
+    out = [f"## jaxbiman bench ({results['mode']})", "",
+           f"{env['platform']}, {env['processor']}, {env['cpus_usable']} of {env['cpu_count']} "
+           f"CPUs usable; Python {env['python']}, jax {env['jax']} (jaxlib {env['jaxlib']}), "
+           f"backend {env['backend']}, dtype {env['dtype']}; "
+           f"pinocchio {env['pinocchio'] or 'not installed'}. Times: median of the repeats "
+           "after a warm-up."]
+
+    r = results.get("rollout")
+    if r:
+        out += ["", f"### 1. One paper rollout: {r['scenario']}, {r['control_steps']} control "
+                f"steps, two arms (completed: {r['completed']})", ""]
+        rows = [[name, _s(r[name]["compile_s"]), _s(r[name]["median_s"]),
+                 _n(r[name]["steps_per_s"]), r[name]["repeats"]]
+                for name in ("evaluate", "rollout", "evaluate_fast") if name in r]
+        out.append(table(["path", "compile", "run", "two-arm steps/s", "repeats"], rows))
+        out.append("\nevaluate / rollout = metrics only / with the full log, reference engine "
+                   "(the default for one unbatched run); evaluate_fast = the batched engine's "
+                   "kernels on one rollout.")
+
+    b = results.get("batch")
+    if b:
+        out += ["", f"### 2. Batched throughput: vmap of evaluate, {b['horizon_steps']}-step "
+                f"horizon (shortened from 4800), {b['vary']}", ""]
+        rows = []
+        for x in b["rows"]:
+            head = [x.get("engine", "reference"), x.get("dtype", "float64"), x.get("devices", 1),
+                    x["batch"]]
+            if "error" in x:
+                rows.append(head + ["-", "-", "-", "-", x["error"]])
+                continue
+            rows.append(head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
+                                _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"])
+        out.append(table(["engine", "dtype", "devices", "batch", "compile", "run",
+                           "two-arm steps/s", "µs per two-arm step", "completed"], rows))
+        out.append("\nDevices > 1: one XLA:CPU device per core (`jax_num_cpu_devices`), the "
+                   "batch sharded over them, measured in a fresh process.")
+
+    g = results.get("gradient")
+    if g:
+        out += ["", f"### 3. Gradient: d {g['loss']} / d {g['wrt']}, {g['control_steps']} "
+                "control steps", ""]
+        rows = []
+        for name, label in (("forward", "forward (loss only)"), ("grad", "grad"),
+                            ("grad_checkpointed", "grad, jax.checkpoint per step")):
+            x = g.get(name, {})
+            if "error" in x or not x:
+                rows.append([label, "-", "-", "-", x.get("error", "n/a (engine option pending)"),
+                             "-"])
+                continue
+            ratio = x.get("ratio_to_forward")
+            rows.append([label, _s(x["compile_s"]), _s(x["median_s"]),
+                         "1" if ratio is None else f"{ratio:.2f}", _mib(x["memory"]),
+                         _mib(x["memory"], "peak_estimate_bytes")])
+        out.append(table(["pass", "compile", "run", "x forward", "XLA temp memory",
+                           "temp+args+out"], rows))
+        if g.get("batched"):
+            out += ["", "Batched gradient, d mean(rms_tracking_error) / d q_stiffness over a vmap "
+                    "of the evaluate, jax.checkpoint per step:", ""]
+            rows = [[r["engine"], f"{r['batch']} x {r['control_steps']}",
+                     _s(r["forward"]["compile_s"]), _s(r["forward"]["median_s"]),
+                     _s(r["grad"]["compile_s"]), _s(r["grad"]["median_s"]),
+                     f"{r['ratio_to_forward']:.2f}", _mib(r["grad"]["memory"])]
+                    for r in g["batched"]]
+            out.append(table(["engine", "batch x steps", "forward compile", "forward run",
+                               "grad compile", "grad run", "x its forward", "XLA temp memory"],
+                              rows))
+            if "max_rel_diff_to_reference" in g["batched"][-1]:
+                out.append(f"\nFast-engine gradient = reference-engine gradient to "
+                           f"{g['batched'][-1]['max_rel_diff_to_reference']:.1e} (relative).")
+        if "checkpoint_max_rel_diff" in g:
+            out.append(f"\nCheckpointed gradient = plain gradient to "
+                       f"{g['checkpoint_max_rel_diff']:.1e} (relative); {g['checkpoint_note']}.")
+
+    d = results.get("dynamics")
+    if d:
+        out += ["", "### 4. Dynamics per call, µs (one PUMA 560, float64)", ""]
+        rows = [[x["function"], _us(x["single_call_us"]), _us(x["in_scan_us"]),
+                 _us(x["vmap_per_element_us"]),
+                 f"{x['pinocchio']}: {_us(x['pinocchio_call_us'])}"
+                 if x["pinocchio_call_us"] is not None else f"{x['pinocchio']}: -"]
+                for x in d["rows"]]
+        out.append(table(["function", "jitted single call", f"in jitted scan ({d['scan_calls']})",
+                           f"vmap {d['batch']} per element", "Pinocchio call from Python"], rows))
+        out.append("\nSingle call includes Python dispatch. arm_terms = frames, end-effector "
+                   "Jacobian, M, G and link geometry; Pinocchio's computeAllTerms also gives "
+                   "C qd + G, the Jacobians and more. coriolis_matrix builds C by autodiff of M "
+                   "(the hot path uses the analytic velocity product instead).")
+
+    p = results.get("pinocchio")
+    if p:
+        out += ["", f"### 5. One arm, computed torque, {p['steps']} steps at 1 ms: "
+                "Pinocchio (Python loop) vs jaxbiman (jitted scan)", ""]
+        rows = [["jaxbiman (lax.scan, arm_terms)", _s(p["jaxbiman"]["median_s"]),
+                 _n(p["jaxbiman"]["steps_per_s"]), f"{p['jaxbiman']['final_error_rad']:.1e}"]]
+        pp = p["pinocchio"]
+        if "error" in pp:
+            rows.append([pp["error"], "-", "-", "-"])
+        else:
+            rows.append([f"Pinocchio {pp['version']} (Python loop)", _s(pp["median_s"]),
+                         _n(pp["steps_per_s"]), f"{pp['final_error_rad']:.1e}"])
+        out.append(table(["implementation", "run", "steps/s", "final max abs(q - q*), rad"], rows))
+        out.append(f"\nLaw: {p['control_law']}; Kp = {p['gains']['kp']:g}, "
+                   f"Kd = {p['gains']['kd']:g}. jaxbiman compile {_s(p['jaxbiman']['compile_s'])}.")
+        if "max_abs_q_diff_rad" in p:
+            c = p["model_check"]["max_abs_diff"]
+            out.append(
+                f"Trajectories agree: max |q_pin - q_jax| = {p['max_abs_q_diff_rad']:.1e} rad; "
+                f"jaxbiman/Pinocchio speed = {p['speed_ratio_jax_over_pin']:.2f}x. Model check "
+                f"({p['model_check']['samples']} random states): M {c['mass']:.1e}, "
+                f"G {c['gravity']:.1e}, C qd + G {c['bias']:.1e}, aba {c['forward']:.1e}, "
+                f"hot-path C qd {c['velocity_product']:.1e} and C v {c['coriolis_times']:.1e}; "
+                f"Pinocchio's computeCoriolisMatrix vs jaxbiman's Christoffel C "
+                f"{c['coriolis']:.1e}.")
+    out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
+    return "\n".join(out)

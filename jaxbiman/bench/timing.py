@@ -1,0 +1,101 @@
+"""The timing kit: medians after a warm-up, AOT compile times, XLA's memory analysis, and a
+description of the machine the numbers come from."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .pin_adapter import import_pinocchio
+
+__all__ = ["block", "timeit", "compile_timed", "memory", "environment", "cpu_model"]
+
+def block(x):
+    return jax.block_until_ready(x)
+
+
+def timeit(fn, *args, repeats: int, budget_s: float, warmup: int = 1) -> dict:
+    """Median wall time of ``fn(*args)`` over ``repeats`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        block(fn(*args))
+    times = []
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        block(fn(*args))
+        times.append(time.perf_counter() - t0)
+        if sum(times) > budget_s:
+            break
+    return {"median_s": statistics.median(times), "min_s": min(times), "repeats": len(times)}
+
+
+def compile_timed(fn, *args):
+    """AOT-compile a jitted ``fn`` for ``args``; returns (compiled, seconds to lower+compile)."""
+    t0 = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def memory(compiled) -> dict | None:
+    """XLA's memory analysis of a compiled computation, bytes (None where unsupported)."""
+    try:
+        ma = compiled.memory_analysis()
+    except Exception:  # noqa: BLE001 - backends without the analysis
+        return None
+    if ma is None:
+        return None
+    keys = ("temp_size_in_bytes", "argument_size_in_bytes", "output_size_in_bytes",
+            "alias_size_in_bytes", "generated_code_size_in_bytes")
+    out = {k: int(getattr(ma, k, 0) or 0) for k in keys}
+    out["peak_estimate_bytes"] = (out["temp_size_in_bytes"] + out["argument_size_in_bytes"]
+                                  + out["output_size_in_bytes"] - out["alias_size_in_bytes"])
+    return out
+
+
+def environment() -> dict:
+    """What the numbers were measured on."""
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        affinity = os.cpu_count()
+    try:
+        import jaxlib
+
+        jaxlib_version = jaxlib.__version__
+    except (ImportError, AttributeError):
+        jaxlib_version = None
+    pin = import_pinocchio()
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": affinity,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib_version,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "dtype": str(jnp.result_type(float)),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "pinocchio": getattr(pin, "__version__", None) if pin else None,
+        "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
