@@ -10,7 +10,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
-           "fig_joint_adaptation", "fig_sweep", "TASK_COLOURS"]
+           "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
+           "TASK_COLOURS"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -121,42 +122,119 @@ def fig_joint_adaptation(log, joints=(0, 1)):
     return fig
 
 
+def _per_condition(result: dict, key: str):
+    v = np.asarray(result[key], dtype=float)
+    return v.reshape(v.shape[0], -1).mean(axis=1)  # mean over arms and components
+
+
+def sweep_grid(result: dict, x: str, y: str, metric: str):
+    """``(xs, ys, values, completed)`` of a two-axis sweep on its grid: ``values[j, i]`` is the
+    metric (mean over arms and components) at ``xs[i]``, ``ys[j]``, NaN where the run failed
+    (a failed run's metrics cover only its live part, so they are never shown beside
+    completed ones); ``completed`` is the boolean map."""
+    xv, yv = _per_condition(result, f"axis:{x}"), _per_condition(result, f"axis:{y}")
+    value = _per_condition(result, metric)
+    ok = np.asarray(result["completed"], dtype=bool)
+    ux, uy = np.unique(xv), np.unique(yv)
+    img = np.full((len(uy), len(ux)), np.nan)
+    done = np.zeros_like(img, dtype=bool)
+    for xi, yi, v, k in zip(xv, yv, value, ok, strict=True):
+        j, i = np.searchsorted(uy, yi), np.searchsorted(ux, xi)
+        done[j, i] = k
+        img[j, i] = v if k else np.nan
+    return ux, uy, img, done
+
+
+def _heat(ax, ux, uy, img, done, label, cmap="viridis", norm=None):
+    # cells on the grid's index positions, labelled with the values (grids may be uneven)
+    mesh = ax.pcolormesh(np.arange(len(ux)), np.arange(len(uy)), np.ma.masked_invalid(img),
+                         shading="nearest", cmap=cmap, norm=norm)
+    ax.set_facecolor("0.85")  # failed cells: grey with a red cross
+    ax.figure.colorbar(mesh, ax=ax, label=label)
+    step = max(1, len(ux) // 8)
+    ax.set_xticks(np.arange(len(ux))[::step], [f"{v:g}" for v in ux[::step]])
+    ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy])
+    fy, fx = np.nonzero(~done)
+    ax.plot(fx, fy, "rx", ms=7)
+    if done.any() and (~done).any():  # the success boundary between the cell centres
+        ax.contour(np.arange(len(ux)), np.arange(len(uy)), done.astype(float), levels=[0.5],
+                   colors="k", linewidths=1.5)
+
+
 def fig_sweep(result: dict, x: str, y: str | None = None, metric: str = "rms_tracking_error"):
     """A sweep at a glance: ``metric`` (mean over both hands) against one axis (line) or two
-    axes (heat map); failed conditions are marked."""
-    value = np.asarray(result[metric], dtype=float)
-    value = value.reshape(value.shape[0], -1).mean(axis=1)
+    axes (heat map); failed conditions are marked and their (partial) metrics left out."""
+    value = _per_condition(result, metric)
     ok = np.asarray(result["completed"], dtype=bool)
-    xs = np.asarray(result[f"axis:{x}"], dtype=float)
-    xs = xs.reshape(xs.shape[0], -1)[:, 0]
     fig, ax = plt.subplots(figsize=(6.5, 4.5), constrained_layout=True)
     if y is None:
+        xs = _per_condition(result, f"axis:{x}")
         order = np.argsort(xs)
-        ax.plot(xs[order], value[order], "-o", ms=3, label=metric)
-        ax.plot(xs[~ok], value[~ok], "rx", label="failed")
+        shown = np.where(ok, value, np.nan)
+        ax.plot(xs[order], shown[order], "-o", ms=3, label=metric)
+        ymin = np.nanmin(shown) if ok.any() else 0.0
+        ax.plot(xs[~ok], np.full((~ok).sum(), ymin), "rx", label="failed")
         ax.set_xlabel(x)
         ax.set_ylabel(metric)
         ax.legend()
     else:
-        ys = np.asarray(result[f"axis:{y}"], dtype=float)
-        ys = ys.reshape(ys.shape[0], -1)[:, 0]
-        ux, uy = np.unique(xs), np.unique(ys)
-        img = np.full((len(uy), len(ux)), np.nan)
-        fail = np.zeros_like(img, dtype=bool)
-        for xi, yi, v, k in zip(xs, ys, value, ok, strict=True):
-            img[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = v
-            fail[np.searchsorted(uy, yi), np.searchsorted(ux, xi)] = not k
-        # cells on the grid's index positions, labelled with the values (grids may be uneven)
-        mesh = ax.pcolormesh(np.arange(len(ux)), np.arange(len(uy)), img, shading="nearest",
-                             cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label=metric)
-        ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux])
-        ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy])
-        fy, fx = np.nonzero(fail)
-        ax.plot(fx, fy, "rx", ms=9, label="failed")
-        if fail.any():
-            ax.legend(loc="upper left", framealpha=0.8)
+        ux, uy, img, done = sweep_grid(result, x, y, metric)
+        _heat(ax, ux, uy, img, done, metric)
         ax.set_xlabel(x)
         ax.set_ylabel(y)
-    ax.set_title(f"sweep: {metric}")
+    ax.set_title(f"sweep: {metric} (x: failed)")
+    return fig
+
+
+#: the heat maps of :func:`fig_sweep_maps`: (Summary field, label).
+MAP_METRICS = (("rms_tracking_error", "RMS ||eps_x||"), ("effort", "effort (N^2 m^2 s)"),
+               ("peak_stiffness_diag", "peak |diag K_x| (mean of 6)"))
+
+
+def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
+    """Success maps and heat maps of two-axis sweeps, one row per controller.
+
+    Args:
+        results: ``{label: run_sweep result}`` over the same grid (e.g. two controllers).
+        x, y: the two swept paths.
+        metrics: ``(field, label)`` pairs drawn after the success map.
+
+    Each row: the success map (completed or failed, the boundary drawn), then each metric where
+    the run completed (grey with a cross where it failed). With two results a last row shows
+    the difference of each metric (second minus first) where both completed.
+    """
+    labels = list(results)
+    rows = len(labels) + (1 if len(labels) == 2 else 0)
+    cols = 1 + len(metrics)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False,
+                             constrained_layout=True)
+    grids = {}
+    for r, label in enumerate(labels):
+        for c, (metric, name) in enumerate(((None, "completed"),) + tuple(metrics)):
+            ax = axes[r, c]
+            ux, uy, img, done = sweep_grid(results[label], x, y, metric or "completed")
+            grids[label, metric] = (img, done)
+            if metric is None:
+                _heat(ax, ux, uy, done.astype(float), done, "completed", cmap="RdYlGn")
+            else:
+                _heat(ax, ux, uy, img, done, name)
+            ax.set_title(f"{label}: {name}", fontsize=9)
+            ax.set_xlabel(x, fontsize=8)
+            ax.set_ylabel(y, fontsize=8)
+    if len(labels) == 2:
+        a, b = labels
+        for c, (metric, name) in enumerate(((None, "completed"),) + tuple(metrics)):
+            ax = axes[-1, c]
+            (ia, da), (ib, db) = grids[a, metric], grids[b, metric]
+            if metric is None:
+                diff = db.astype(float) - da.astype(float)
+                _heat(ax, ux, uy, diff, np.ones_like(da), f"{b} - {a}", cmap="coolwarm")
+            else:
+                diff = np.where(da & db, ib - ia, np.nan)
+                lim = np.nanmax(np.abs(diff)) if np.isfinite(diff).any() else 1.0
+                _heat(ax, ux, uy, diff, da & db, f"{b} - {a}", cmap="coolwarm",
+                      norm=plt.Normalize(-lim, lim))
+            ax.set_title(f"{b} minus {a}: {name}", fontsize=9)
+            ax.set_xlabel(x, fontsize=8)
+            ax.set_ylabel(y, fontsize=8)
     return fig
