@@ -151,9 +151,8 @@ def _heat(ax, ux, uy, img, done, label, cmap="viridis", norm=None):
                          shading="nearest", cmap=cmap, norm=norm)
     ax.set_facecolor("0.85")  # failed cells: grey with a red cross
     ax.figure.colorbar(mesh, ax=ax, label=label)
-    step = max(1, len(ux) // 8)
-    ax.set_xticks(np.arange(len(ux))[::step], [f"{v:g}" for v in ux[::step]])
-    ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy])
+    ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux], rotation=90, fontsize=7)
+    ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy], fontsize=7)
     fy, fx = np.nonzero(~done)
     ax.plot(fx, fy, "rx", ms=7)
     if done.any() and (~done).any():  # the success boundary between the cell centres
@@ -215,7 +214,8 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
             ux, uy, img, done = sweep_grid(results[label], x, y, metric or "completed")
             grids[label, metric] = (img, done)
             if metric is None:
-                _heat(ax, ux, uy, done.astype(float), done, "completed", cmap="RdYlGn")
+                _heat(ax, ux, uy, done.astype(float), done, "completed", cmap="RdYlGn",
+                      norm=plt.Normalize(0, 1))
             else:
                 _heat(ax, ux, uy, img, done, name)
             ax.set_title(f"{label}: {name}", fontsize=9)
@@ -228,13 +228,19 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
             (ia, da), (ib, db) = grids[a, metric], grids[b, metric]
             if metric is None:
                 diff = db.astype(float) - da.astype(float)
-                _heat(ax, ux, uy, diff, np.ones_like(da), f"{b} - {a}", cmap="coolwarm")
+                _heat(ax, ux, uy, diff, np.ones_like(da), "difference", cmap="coolwarm",
+                      norm=plt.Normalize(-1, 1))
+            elif not (da & db).any():
+                ax.text(0.5, 0.5, "no condition completes\nunder both", ha="center",
+                        va="center", transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
             else:
                 diff = np.where(da & db, ib - ia, np.nan)
                 lim = np.nanmax(np.abs(diff)) if np.isfinite(diff).any() else 1.0
-                _heat(ax, ux, uy, diff, da & db, f"{b} - {a}", cmap="coolwarm",
+                _heat(ax, ux, uy, diff, da & db, "difference", cmap="coolwarm",
                       norm=plt.Normalize(-lim, lim))
-            ax.set_title(f"{b} minus {a}: {name}", fontsize=9)
+            ax.set_title(f"{b} - {a}: {name}", fontsize=9)
             ax.set_xlabel(x, fontsize=8)
             ax.set_ylabel(y, fontsize=8)
     return fig
