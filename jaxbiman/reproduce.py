@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -19,13 +18,9 @@ __all__ = ["scenario_config", "claims", "effort_shares", "run_reproduction", "fo
 
 
 def scenario_config(sc) -> dict:
-    """Every parameter of a scenario as nested plain Python (static fields included)."""
-    if dataclasses.is_dataclass(sc):
-        return {f.name: scenario_config(getattr(sc, f.name)) for f in dataclasses.fields(sc)}
-    if isinstance(sc, (str, int, bool)) or sc is None:
-        return sc
-    value = np.asarray(sc)
-    return value.tolist()
+    """Every parameter of a scenario as nested plain Python (static fields included); the same
+    as :meth:`Scenario.to_dict`."""
+    return sc.to_dict()
 
 
 def _ratio(a, b):
@@ -133,10 +128,12 @@ def format_table(summaries: dict) -> str:
 
 
 def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form="per_step",
-                     figures: bool = True, **overrides) -> dict:
+                     figures: bool = True, base: Scenario | None = None, **overrides) -> dict:
     """Run the four paper scenarios, write figures, ``summary.json`` and ``summary.md`` to out.
 
-    Returns the JSON document as a dict. ``overrides`` go to :func:`paper_scenario`. Turns on
+    Returns the JSON document as a dict. ``base`` and ``overrides`` go to
+    :func:`paper_scenario` (``base``: the arm, ball, trajectory, limits and timing of every
+    study, e.g. ``Scenario.from_dict`` of a file). Turns on
     float64 for the process (the reference numbers are float64): call it before other JAX work.
     """
     jax.config.update("jax_enable_x64", True)
@@ -144,7 +141,7 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
     out.mkdir(parents=True, exist_ok=True)
     logs, summaries, configs = {}, {}, {}
     for i, name in enumerate(PAPER_SCENARIOS, 1):
-        sc: Scenario = paper_scenario(name, law_form=law_form, **overrides)
+        sc: Scenario = paper_scenario(name, base, law_form=law_form, **overrides)
         t0 = time.perf_counter()
         log = jax.block_until_ready(rollout(sc))
         elapsed = time.perf_counter() - t0
@@ -155,7 +152,7 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
         status = "completed" if d["completed"] else f"{d['failure']} at {d['failure_time_s']:.3f} s"
         progress(f"[{i}/{len(PAPER_SCENARIOS)}] {name:20s} {status:20s} "
                  f"({sc.n_steps} steps in {elapsed:.2f} s incl. compile)")
-    shares = {name: effort_shares(paper_scenario(name, law_form=law_form, **overrides),
+    shares = {name: effort_shares(paper_scenario(name, base, law_form=law_form, **overrides),
                                   logs[name])
               for name in ("task_space_external", "hybrid_external")}
     doc = {"scenarios": summaries, "claims": claims(summaries), "effort_shares": shares,

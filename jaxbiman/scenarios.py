@@ -113,6 +113,56 @@ class Scenario:
         return out
 
 
+    def to_dict(self) -> dict:
+        """Every field as nested plain Python (lists for arrays, static fields included): JSON
+        ready, and :meth:`from_dict` rebuilds the same scenario from it exactly."""
+        return _to_plain(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Scenario:
+        """The scenario of a :meth:`to_dict` document (e.g. read from a JSON file). Fields it
+        leaves out keep the defaults of ``Scenario()``; an unknown field raises a
+        ``ValueError`` naming it; the result is validated."""
+        if not isinstance(data, dict):
+            raise ValueError(f"Scenario.from_dict wants a dict, got {type(data).__name__}")
+        return validate(_from_plain(cls(), data, "Scenario"))
+
+
+def _to_plain(x):
+    if dataclasses.is_dataclass(x):
+        return {f.name: _to_plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, (str, bool, int)) or x is None:
+        return x
+    return np.asarray(x).tolist()
+
+
+def _from_plain(template, data, where: str):
+    """``template`` (a dataclass instance) with the fields of ``data`` replaced, recursively."""
+    names = {f.name: f for f in dataclasses.fields(template)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ValueError(f"{where}.{unknown[0]} is not a field of {type(template).__name__}; "
+                         f"fields: {sorted(names)}")
+    changes = {}
+    for name, value in data.items():
+        old, path = getattr(template, name), f"{where}.{name}"
+        if dataclasses.is_dataclass(old):
+            if not isinstance(value, dict):
+                raise ValueError(f"{path} wants a dict of {type(old).__name__} fields, got "
+                                 f"{type(value).__name__}")
+            changes[name] = _from_plain(old, value, path)
+        elif names[name].metadata.get("static"):
+            changes[name] = value
+        else:
+            try:
+                arr = np.asarray(value, dtype=np.asarray(old).dtype)
+            except (TypeError, ValueError):
+                raise ValueError(f"{path} must be a number or nested list of numbers, got "
+                                 f"{value!r:.60}") from None
+            changes[name] = jnp.asarray(arr)
+    return dataclasses.replace(template, **changes)
+
+
 def _steps_for(sc: Scenario) -> int:
     return int(round(float(np.max(np.asarray(sc.trajectory.duration))) /
                      float(np.min(np.asarray(sc.control_dt)))))
@@ -186,7 +236,7 @@ def _warn_if_float32() -> None:
                       stacklevel=3)
 
 
-def paper_scenario(name: str, **overrides) -> Scenario:
+def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scenario:
     """One of the paper's four studies on the built-in defaults, with optional overrides.
 
     * ``no_adaptation``: Sec. IV, basic controller (14) only; A_int = 10 N, f_int = 50 Hz.
@@ -195,6 +245,9 @@ def paper_scenario(name: str, **overrides) -> Scenario:
     * ``hybrid_external``: Sec. V, eq. (34): task space plus proximal joint law (32), (35).
 
     ``law_form='continuous'`` among the overrides picks the rate form of the law for both laws.
+    ``base`` (default ``Scenario()``) supplies everything the study does not set: the arm, the
+    ball, the trajectory, the limits and the timing (e.g. a scenario read from a file); the
+    study sets the controller, the push and the vibration.
     """
     if name not in PAPER_SCENARIOS:
         raise ValueError(f"paper_scenario: name must be one of {PAPER_SCENARIOS}, got {name!r}")
@@ -210,7 +263,10 @@ def paper_scenario(name: str, **overrides) -> Scenario:
         ctrl = ctrl.without_joint()
     push = Push(amplitude=50.0, frequency=1.0) if name.endswith("_external") else Push()
     _warn_if_float32()
-    sc = Scenario(controller=ctrl, push=push, vibration=Vibration(10.0, 50.0))
+    if base is not None and not isinstance(base, Scenario):
+        raise ValueError(f"paper_scenario: base must be a Scenario, got {type(base).__name__}")
+    sc = dataclasses.replace(base if base is not None else Scenario(), controller=ctrl,
+                             push=push, vibration=Vibration(10.0, 50.0))
     sc = sc.replace(**overrides) if overrides else sc
     validate(sc)
     return sc
