@@ -28,7 +28,7 @@ from .robot import (
 )
 from .scenarios import PAPER_SCENARIOS, Limits, Scenario, paper_scenario, validate
 from .simulate import Log, evaluate, rollout
-from .sweep import run_sweep
+from .sweep import SweepResult, load_sweep, run_sweep, sample
 from .trajectory import MinimumJerk
 from .trees import cast_floating
 from .tuning import tune
@@ -53,6 +53,9 @@ __all__ = [
     "paper_scenario",
     "rollout",
     "run_sweep",
+    "load_sweep",
+    "sample",
+    "SweepResult",
     "summarise",
     "tune",
     "validate",

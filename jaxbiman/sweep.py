@@ -23,10 +23,59 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .results import SweepResult
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
-__all__ = ["grid", "batched_scenario", "run_sweep", "load_sweep"]
+__all__ = ["grid", "sample", "batched_scenario", "run_sweep", "load_sweep", "SweepResult"]
+
+#: seconds a process of a multi-process sweep waits for a chunk another process computes.
+WAIT_FOR_PEERS_S = 3600.0
+
+
+def sample(ranges: dict, n: int, *, method: str = "lhs", seed: int = 0) -> dict:
+    """``n`` seeded samples of the box ``ranges`` (``{path: (low, high)}``), for
+    ``run_sweep(..., product=False)``: ``method='lhs'`` (Latin hypercube: each axis cut into n
+    equal strata, one sample in each, strata paired at random) or ``'random'`` (uniform).
+    Returns ``{path: (n,) array}``."""
+    if method not in ("lhs", "random"):
+        raise ValueError(f"sample: method must be 'lhs' or 'random', got {method!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"sample: n = {n!r} is out of range: allowed int >= 1")
+    rng = np.random.default_rng(seed)
+    out = {}
+    for path, bounds in ranges.items():
+        try:
+            low, high = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"sample: {path} wants (low, high), got {bounds!r}") from None
+        if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+            raise ValueError(f"sample: {path} range ({low:g}, {high:g}) must be finite with "
+                             f"low <= high")
+        u = ((rng.permutation(n) + rng.random(n)) / n if method == "lhs" else rng.random(n))
+        out[path] = low + (high - low) * u
+    return out
+
+
+def _is_categorical(values) -> bool:
+    """A categorical axis: a dict of labelled choices, or a sequence of strings (a static
+    choice such as ``controller.margin_space``) or of sub-models (e.g. ``Controller``s)."""
+    if isinstance(values, dict):
+        return True
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple)):
+        return False
+    return len(values) > 0 and all(isinstance(v, str) or dataclasses.is_dataclass(v)
+                                   for v in values)
+
+
+def _categories(path: str, values) -> tuple[list, list]:
+    if isinstance(values, dict):
+        if not values:
+            raise ValueError(f"sweep axis {path!r} has no categories")
+        return [str(k) for k in values], list(values.values())
+    labels = [v if isinstance(v, str) else f"{type(v).__name__}_{i}" for i, v in
+              enumerate(values)]
+    return labels, list(values)
 
 
 def grid(axes: dict) -> dict:
@@ -96,11 +145,14 @@ class _Store:
     ``chunks/chunk_NNNNN.npz`` (one per chunk, each stamped with the sweep's fingerprint) and
     ``results.npz`` (everything, once finished). Writes are atomic (temp file, then rename)."""
 
-    def __init__(self, out: Path, fingerprint: str, meta: dict):
+    def __init__(self, out: Path, fingerprint: str, meta: dict, write: bool = True):
         self.out, self.fp = out, fingerprint
         self.chunks = out / "chunks"
         self.results = out / "results.npz"
         path = out / "sweep.json"
+        if not write:  # a second process of a multi-process sweep: process 0 writes it
+            self.chunks.mkdir(parents=True, exist_ok=True)
+            return
         if path.exists():
             try:
                 found = json.loads(path.read_text()).get("fingerprint")
@@ -127,6 +179,7 @@ class _Store:
             warnings.warn(f"run_sweep: {path} is unreadable ({type(err).__name__}: {err}); "
                           f"recomputing it", stacklevel=3)
             return None
+        data.pop("__process__", None)
         if str(data.pop("__fingerprint__", "")) != self.fp:
             warnings.warn(f"run_sweep: {path} belongs to another sweep; recomputing it",
                           stacklevel=3)
@@ -141,7 +194,20 @@ class _Store:
 
     def save_chunk(self, c: int, part: dict) -> None:
         self.chunks.mkdir(parents=True, exist_ok=True)
-        _write_npz(self.chunk_path(c), dict(part, __fingerprint__=self.fp))
+        _write_npz(self.chunk_path(c), dict(part, __fingerprint__=self.fp,
+                                            __process__=jax.process_index()))
+
+    def wait_for_chunk(self, c: int, timeout_s: float) -> dict:
+        """Chunk ``c`` once another process has written it (polled every 0.2 s)."""
+        t0 = time.perf_counter()
+        while True:
+            part = self.load_chunk(c) if self.chunk_path(c).exists() else None
+            if part is not None:
+                return part
+            if time.perf_counter() - t0 > timeout_s:
+                raise TimeoutError(f"run_sweep: chunk {c} did not appear in {self.chunks} "
+                                   f"within {timeout_s:g} s; is every process running?")
+            time.sleep(0.2)
 
     def load_results(self) -> dict | None:
         return self._read(self.results)
@@ -151,7 +217,7 @@ class _Store:
 
 
 def _write_atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # one per process
     with open(tmp, "wb") as f:
         write(f)
     os.replace(tmp, path)
@@ -162,27 +228,123 @@ def _write_npz(path: Path, arrays: dict) -> None:
 
 
 def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chunk: int = 256,
-              progress=None, product: bool = True, engine: str = "fast") -> dict:
-    """Evaluate ``base`` at every condition of ``axes``; returns ``{field: (N, ...) array}``.
+              progress=None, product: bool = True, engine: str = "fast") -> SweepResult:
+    """Evaluate ``base`` at every condition of ``axes``; returns a :class:`SweepResult`.
 
     Args:
         base: scenario of the shared values (e.g. ``paper_scenario('task_space')``).
         axes: ``{dotted path: values}``; with ``product=True`` the Cartesian grid of them, else
-            equal-length per-condition values.
+            equal-length per-condition values (e.g. from :func:`sample`). An axis whose values
+            are strings (a static choice) or sub-models, or a dict ``{label: value}`` of either,
+            is categorical: each choice compiles and runs on its own, and the results are
+            assembled on one grid (``{"controller": {"task space": c1, "hybrid": c2}}``).
         out: folder for resumable results (``chunks/*.npz``, ``results.npz``, ``sweep.json``).
             Every file carries the sweep's fingerprint: a chunk of another sweep is never
             reused, a truncated or unreadable one is recomputed with a warning, and a finished
-            sweep is loaded without writing anything (read-only media work).
+            sweep is loaded without writing anything (read-only media work). Under
+            ``jax.distributed`` (several processes, e.g. one per host) each process computes
+            its share of the chunks into this shared folder and every process returns the
+            whole result; ``out`` is then required.
         chunk: conditions per compiled call (padded; a multiple of the device count is used).
         progress: callable taking one line of text: ``'compiling ...'`` before the compile,
             then a bar line after each chunk (its ETA excludes compile time); or None.
         engine: ``'fast'`` (the batched kernels, default) or ``'reference'`` (the array step;
             same numbers to round-off), see :data:`jaxbiman.simulate.ENGINES`.
 
-    The result holds every :class:`~jaxbiman.metrics.Summary` field plus the axis values.
+    The result maps every :class:`~jaxbiman.metrics.Summary` field to its (N, ...) values per
+    condition and ``'axis:PATH'`` to the swept values, and labels them (``dims``, ``grid``,
+    ``sel``, ``to_xarray``).
     """
     if not axes:
         raise ValueError("run_sweep: axes is empty; give at least one {dotted path: values}")
+    categorical = {k: _categories(k, v) for k, v in axes.items() if _is_categorical(v)}
+    if categorical:
+        return _categorical_sweep(base, axes, categorical, out=out, chunk=chunk,
+                                  progress=progress, product=product, engine=engine)
+    flat, fp = _numeric_sweep(base, axes, out=out, chunk=chunk, progress=progress,
+                              product=product, engine=engine)
+    return _labelled(base, axes, product, flat, engine, chunk)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _labelled(base, axes, product, flat, engine, chunk) -> SweepResult:
+    conditions = {k[5:]: v for k, v in flat.items() if k.startswith("axis:")}
+    data = {k: v for k, v in flat.items() if not k.startswith("axis:")}
+    if product:
+        along = {k: (np.asarray(v) if np.asarray(v).dtype.kind in "US"
+                     else np.asarray(v, dtype=float)) for k, v in axes.items()}
+    else:
+        along = dict(conditions)
+    meta = {"jaxbiman": _version(), "engine": engine, "chunk": chunk,
+            "dtype": str(np.asarray(base.q0).dtype)}
+    return SweepResult(axes=along, product=product, data=data, conditions=conditions,
+                       scenario=base.to_dict(), meta=meta)
+
+
+def _categorical_sweep(base, axes, categorical, *, out, chunk, progress, product, engine):
+    """Categorical axes: one numeric sub-sweep per combination of choices, assembled."""
+    numeric = {k: v for k, v in axes.items() if k not in categorical}
+    if not numeric:
+        raise ValueError("run_sweep: a categorical sweep needs at least one numeric axis "
+                         "besides " + ", ".join(categorical))
+    sizes = {k: (len(categorical[k][0]) if k in categorical else len(np.asarray(v)))
+             for k, v in axes.items()}
+    if product:
+        index = np.array(list(itertools.product(*[range(sizes[k]) for k in axes])))
+    else:
+        if len(set(sizes.values())) != 1:
+            raise ValueError(f"run_sweep(product=False): every axis needs the same number of "
+                             f"values, got lengths {sizes}")
+        n = next(iter(sizes.values()))
+        index = np.stack([np.arange(n)] * len(axes), axis=1)
+    names = list(axes)
+    cat_cols = [names.index(k) for k in categorical]
+    num_cols = [names.index(k) for k in numeric]
+    n = len(index)
+    parts, flat = {}, {}
+    for combo in sorted({tuple(row[cat_cols]) for row in index}):
+        rows = np.where(np.all(index[:, cat_cols] == combo, axis=1))[0]
+        sub_base, tag = base, []
+        for k, i in zip(categorical, combo, strict=True):
+            labels, values = categorical[k]
+            sub_base = set_path(sub_base, k, values[i])
+            tag.append(f"{k}={labels[i]}")
+        sub_axes = {k: np.asarray(numeric[k], dtype=float)[index[rows, c]]
+                    for k, c in zip(numeric, num_cols, strict=True)}
+        sub_out = None if out is None else Path(out) / _safe(",".join(tag))
+        if progress:
+            progress(f"category {', '.join(tag)}: {len(rows)} conditions")
+        parts[combo], _ = _numeric_sweep(validate(sub_base), sub_axes, out=sub_out, chunk=chunk,
+                                         progress=progress, product=False, engine=engine)
+        for key, value in parts[combo].items():
+            if key not in flat:
+                flat[key] = np.zeros((n,) + np.asarray(value).shape[1:], np.asarray(value).dtype)
+            flat[key][rows] = value
+    for k, (labels, _) in categorical.items():
+        flat[f"axis:{k}"] = np.array(labels)[index[:, names.index(k)]]
+    ordered = {k: (np.array(categorical[k][0]) if k in categorical else v)
+               for k, v in axes.items()}
+    if out is not None and jax.process_index() == 0:  # the assembled result, for load_sweep
+        out = Path(out)
+        meta = {"categorical": list(categorical), "product": product, "engine": engine,
+                "chunk": chunk, "scenario": base.to_dict(),
+                "axes": {k: np.asarray(v).tolist() for k, v in ordered.items()}}
+        _write_atomic(out / "sweep.json", lambda f: f.write(json.dumps(meta, indent=1).encode()))
+        _write_npz(out / "results.npz", flat)
+    return _labelled(base, ordered, product, flat, engine, chunk)
+
+
+def _safe(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "=.,_-" else "_" for c in text)
+
+
+def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product, engine):
+    """The numeric sweep: ``({field: (N, ...)} incl. 'axis:PATH', fingerprint)``."""
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"run_sweep: chunk = {chunk!r} is out of range: allowed int >= 1")
     if product:
@@ -196,21 +358,29 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     n = len(next(iter(conditions.values())))
     batched, in_axes = batched_scenario(base, conditions)
     validate(batched, batched=True)  # every condition, before anything compiles
-    devices = jax.devices()
+    devices = jax.local_devices()  # this process's; other processes take other chunks
+    rank, ranks = jax.process_index(), jax.process_count()
+    if ranks > 1 and out is None:
+        raise ValueError("run_sweep: a multi-process sweep needs out= (a folder every process "
+                         "can reach) to share its chunks")
     chunk = max(len(devices), (min(chunk, n) + len(devices) - 1) // len(devices) * len(devices))
     n_chunks = (n + chunk - 1) // chunk
     axis_values = {f"axis:{k}": np.asarray(v) for k, v in conditions.items()}
+    fp = _fingerprint(base, conditions, chunk, engine)
 
     store = None
     if out is not None:
-        store = _Store(Path(out), _fingerprint(base, conditions, chunk, engine),
+        store = _Store(Path(out), fp,
                        {"n_conditions": n, "chunk": chunk, "product": product, "engine": engine,
-                        "axes": {k: np.asarray(v).tolist() for k, v in axes.items()}})
+                        "axes": {k: np.asarray(v).tolist() for k, v in axes.items()},
+                        "dtype": str(np.asarray(base.q0).dtype), "jaxbiman": _version(),
+                        "scenario": base.to_dict()},
+                       write=rank == 0)
         finished = store.load_results()
         if finished is not None:
             if progress:
                 progress(_progress_bar(n, n, 0.0, 0.0) + f" (loaded from {store.results})")
-            return finished
+            return finished, fp
 
     sharding = None
     if len(devices) > 1:
@@ -227,11 +397,14 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
         return sub
 
     compiled = None
-    parts, computed, run_seconds = [], 0, 0.0
+    parts, computed, run_seconds = {}, 0, 0.0
     t0 = time.perf_counter()
-    for c in range(n_chunks):
+    mine = [c for c in range(n_chunks) if c % ranks == rank]
+    for c in mine + [c for c in range(n_chunks) if c % ranks != rank]:
         lo, hi = c * chunk, min((c + 1) * chunk, n)
         part = store.load_chunk(c) if store is not None else None
+        if part is None and c % ranks != rank:  # another process's chunk: wait for its file
+            part = store.wait_for_chunk(c, WAIT_FOR_PEERS_S)
         if part is None:
             sub = inputs(c)
             if compiled is None:  # compiled once, timed apart from the run
@@ -249,20 +422,49 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
                     for f in dataclasses.fields(res)}
             if store is not None:
                 store.save_chunk(c, part)
-        parts.append(part)
+        parts[c] = part
         if progress:
-            left = sum(1 for k in range(c + 1, n_chunks)
-                       if store is None or not store.chunk_path(k).exists())
+            left = sum(1 for k in mine if k not in parts
+                       and (store is None or not store.chunk_path(k).exists()))
             eta = run_seconds / computed * left if computed else 0.0
-            progress(_progress_bar(hi, n, time.perf_counter() - t0, eta))
-    result = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            progress(_progress_bar(len(parts) * chunk if len(parts) < n_chunks else n, n,
+                                   time.perf_counter() - t0, eta))
+    ordered = [parts[c] for c in range(n_chunks)]
+    result = {k: np.concatenate([p[k] for p in ordered]) for k in ordered[0]}
     result.update(axis_values)
-    if store is not None:
+    if store is not None and rank == 0:
         store.save_results(result)
-    return result
+    return result, fp
 
 
-def load_sweep(out: str | Path) -> dict:
-    """Results of a finished sweep written by :func:`run_sweep`."""
-    with np.load(Path(out) / "results.npz") as f:
-        return {k: f[k] for k in f.files if k != "__fingerprint__"}
+def load_sweep(out: str | Path) -> SweepResult:
+    """The :class:`SweepResult` of a finished sweep written by :func:`run_sweep` to ``out``
+    (a categorical sweep: the folder given as its ``out``)."""
+    from .scenarios import Scenario
+
+    out = Path(out)
+    meta_path = out / "sweep.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{out} holds no finished sweep (no sweep.json)")
+    meta = json.loads(meta_path.read_text())
+    if "categorical" in meta:
+        return _load_categorical(out, meta)
+    if not (out / "results.npz").exists():
+        raise FileNotFoundError(f"{out}: the sweep has not finished (no results.npz); run it "
+                                f"again with the same arguments to resume")
+    with np.load(out / "results.npz") as f:
+        flat = {k: f[k] for k in f.files if k != "__fingerprint__"}
+    base = Scenario.from_dict(meta["scenario"]) if "scenario" in meta else Scenario()
+    axes = {k: np.asarray(v) for k, v in meta["axes"].items()}
+    return _labelled(base, axes, meta["product"], flat, meta.get("engine", "reference"),
+                     meta["chunk"])
+
+
+def _load_categorical(out: Path, meta: dict) -> SweepResult:
+    with np.load(out / "results.npz") as f:
+        flat = {k: f[k] for k in f.files}
+    from .scenarios import Scenario
+
+    axes = {k: np.asarray(v) for k, v in meta["axes"].items()}
+    return _labelled(Scenario.from_dict(meta["scenario"]), axes, meta["product"], flat,
+                     meta["engine"], meta["chunk"])
