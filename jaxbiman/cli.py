@@ -55,8 +55,13 @@ def _info(args) -> int:
 def _reproduce(args) -> int:
     from .reproduce import run_reproduction
 
+    base = None
+    if args.scenario_file:  # the four studies on this file's arm, ball, path and timing
+        from .scenarios import Scenario
+
+        base = Scenario.from_dict(_read_json(args.scenario_file))
     run_reproduction(args.out, law_form=args.law_form, figures=not args.no_figures,
-                     progress=lambda m: print(m, flush=True))
+                     progress=lambda m: print(m, flush=True), base=base)
     if args.readings:
         from .readings import run_readings
 
@@ -122,6 +127,26 @@ def _summary_metrics() -> tuple:
     return tuple(f.name for f in dataclasses.fields(Summary))
 
 
+def _read_json(path) -> dict:
+    import json
+
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--scenario-file {path}: not JSON ({err})") from None
+
+
+def _base_scenario(args, **overrides):
+    """The study's starting scenario: ``--scenario-file`` (a ``Scenario.to_dict`` JSON), else
+    the paper scenario ``--scenario``; then ``overrides``."""
+    from .scenarios import Scenario, paper_scenario
+
+    if args.scenario_file:
+        sc = Scenario.from_dict(_read_json(args.scenario_file))
+        return sc.replace(**overrides) if overrides else sc
+    return paper_scenario(args.scenario, **overrides)
+
+
 def _sweep(args) -> int:
     import json
     from pathlib import Path
@@ -129,7 +154,6 @@ def _sweep(args) -> int:
     import numpy as np
 
     from . import plots, progress
-    from .scenarios import paper_scenario
     from .sweep import run_sweep
 
     names = [path for path, _ in args.axis]
@@ -138,14 +162,16 @@ def _sweep(args) -> int:
         raise UsageError(f"--axis {twice[0]} is given more than once; give each path once")
     axes = dict(args.axis)
     overrides = {"n_steps": args.steps} if args.steps else {}
-    base = paper_scenario(args.scenario, substeps=args.substeps, **overrides)
+    base = _base_scenario(args, substeps=args.substeps, **overrides)
     n = int(np.prod([len(v) for v in axes.values()]))
     show = progress.printer()
-    show(f"sweep of {args.scenario}: {n} conditions x {base.n_steps} control steps "
-         f"-> {args.out}")
-    res = run_sweep(base, axes, out=args.out, chunk=args.chunk, progress=show)
+    show(f"sweep of {args.scenario_file or args.scenario}: {n} conditions x {base.n_steps} "
+         f"control steps -> {args.out}")
+    res = run_sweep(base, axes, out=args.out, chunk=args.chunk, progress=show,
+                    engine=args.engine)
     show.close()
     out = Path(args.out)
+    (out / "scenario.json").write_text(json.dumps(base.to_dict(), indent=1))  # the study's base
     fig = plots.fig_sweep(res, names[0], names[1] if len(names) > 1 else None, args.metric)
     fig.savefig(out / "sweep.png", dpi=110)
     rows = ["\t".join(names + ["completed", "failure_time_s", args.metric + "_mean"])]
@@ -165,11 +191,10 @@ def _tune(args) -> int:
     from pathlib import Path
 
     from . import plots, progress
-    from .scenarios import paper_scenario
     from .tuning import tune
 
     overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
-    base = paper_scenario(args.scenario, **overrides)
+    base = _base_scenario(args, **overrides)
     res = tune(base, args.param, steps=args.steps, learning_rate=args.lr,
                progress=progress.printer())
     out = Path(args.out)
@@ -178,6 +203,8 @@ def _tune(args) -> int:
            "initial": {p: v[0].tolist() for p, v in res.params.items()},
            "tuned": {p: v[-1].tolist() for p, v in res.params.items()}}
     (out / "tune.json").write_text(json.dumps(doc, indent=1))
+    # the tuned scenario, loadable back: jaxbiman sweep --scenario-file out/tuned_scenario.json
+    (out / "tuned_scenario.json").write_text(json.dumps(res.scenario.to_dict(), indent=1))
     fig, ax = plots.plt.subplots(figsize=(5, 3.5), constrained_layout=True)
     ax.plot(res.cost, "-o", ms=3)
     ax.set_xlabel("update")
@@ -234,6 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--law-form", default="per_step", choices=["per_step", "continuous"],
                      help="adaptation law as printed per control step, or its rate form")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rep.add_argument("--scenario-file", default=None, metavar="FILE",
+                     help="run the four studies on this scenario's arm, ball, trajectory, "
+                          "limits and timing (JSON of Scenario.to_dict; the studies set the "
+                          "controller and the disturbances)")
     rep.add_argument("--readings", action="store_true",
                      help="also run the readings matrix: the claims under each reading of the "
                           "paper's ambiguities (readings.md, readings.json; about a minute)")
@@ -242,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="evaluate a scenario over a grid of parameters (vmap, "
                         "resumable)", formatter_class=_HELP)
+    sw.add_argument("--scenario-file", default=None, metavar="FILE",
+                    help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
+                         "scenario.json or tune's tuned_scenario.json) instead of --scenario")
     sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS,
                     help="paper scenario to start from")
     sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
@@ -253,6 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="physics steps per control step")
     sw.add_argument("--chunk", type=_positive_int, default=256,
                     help="conditions per compiled call")
+    sw.add_argument("--engine", default="fast", choices=["fast", "reference"],
+                    help="the batched kernels, or the reference step (same numbers, compiles "
+                         "in seconds instead of ~20 s, slower per step)")
     sw.add_argument("--metric", default="rms_tracking_error", choices=_summary_metrics(),
                     metavar="METRIC", help="Summary field to plot and tabulate (any field of "
                     "jaxbiman.Summary, e.g. effort, peak_stiffness_diag)")
@@ -260,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=_sweep, parser=sw)
     tu = sub.add_parser("tune", help="tune gains by gradient descent through the rollout",
                         formatter_class=_HELP)
+    tu.add_argument("--scenario-file", default=None, metavar="FILE",
+                    help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
+                         "scenario.json or tune's tuned_scenario.json) instead of --scenario")
     tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS,
                     help="paper scenario to start from")
     tu.add_argument("--param", action="append", required=True, metavar="PATH",

@@ -146,14 +146,21 @@ def test_cli_rejects_a_bad_device_count(capsys):
     assert "--cpu-devices: wants an integer >= 1, got 0" in capsys.readouterr().err
 
 
-def test_cli_sweep_writes_results(tmp_path, capsys):
+def test_cli_sweep_writes_results_and_reruns_from_its_scenario_file(tmp_path, capsys):
     out = tmp_path / "sw"
     code = cli.main(["--no-cache", "sweep", "--scenario", "task_space", "--steps", "120",
-                     "--axis", "vibration.amplitude=0:10:2", "--out", str(out)])
+                     "--axis", "vibration.amplitude=0:10:2", "--out", str(out),
+                     "--engine", "reference"])
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["conditions"] == 2 and doc["completed"] == 2
     assert (out / "sweep.png").exists() and (out / "results.tsv").exists()
+    again = tmp_path / "again"  # the study from its files alone
+    assert cli.main(["--no-cache", "sweep", "--scenario-file", str(out / "scenario.json"),
+                     "--axis", "vibration.amplitude=0:10:2", "--out", str(again),
+                     "--engine", "reference"]) == 0
+    capsys.readouterr()
+    assert (again / "results.tsv").read_text() == (out / "results.tsv").read_text()
 
 
 def test_cli_axis_parse_errors():
@@ -198,7 +205,8 @@ def test_sweep_shards_across_devices(tmp_path):
         "from jaxbiman import run_sweep, paper_scenario\n"
         "assert jax.device_count() == 2, jax.devices()\n"
         "r = run_sweep(paper_scenario('task_space', n_steps=60),\n"
-        "              {'vibration.amplitude': [0.0, 5.0, 10.0]}, chunk=3)\n"
+        "              {'vibration.amplitude': [0.0, 5.0, 10.0]}, chunk=3,\n"
+        "              engine='reference')\n"
         "print(json.dumps(r['rms_tracking_error'].tolist()))\n"
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
@@ -207,7 +215,8 @@ def test_sweep_shards_across_devices(tmp_path):
                          text=True, timeout=600, check=True)
     sharded = np.asarray(json.loads(out.stdout.strip().splitlines()[-1]))
     local = sweep.run_sweep(paper_scenario("task_space", n_steps=60),
-                            {"vibration.amplitude": [0.0, 5.0, 10.0]}, chunk=3)
+                            {"vibration.amplitude": [0.0, 5.0, 10.0]}, chunk=3,
+                            engine="reference")
     assert sharded.shape == (3, 2)
     np.testing.assert_allclose(sharded, local["rms_tracking_error"], rtol=1e-10)
 
@@ -217,7 +226,8 @@ def test_sweep_shards_across_devices(tmp_path):
 
 def _tiny_sweep(out, **kw):
     return sweep.run_sweep(paper_scenario("task_space", n_steps=20),
-                           {"vibration.amplitude": [0.0, 5.0, 10.0]}, out=out, chunk=1, **kw)
+                           {"vibration.amplitude": [0.0, 5.0, 10.0]}, out=out, chunk=1,
+                           engine="reference", **kw)  # the store logic is engine-blind
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +240,7 @@ def tiny_store(tmp_path_factory):
 def test_progress_says_compiling_and_prints_lines(tmp_path):
     lines = []
     _tiny_sweep(tmp_path, progress=lines.append)
-    assert lines[0].startswith("compiling the fast engine")
+    assert lines[0].startswith("compiling the reference engine")
     bars = [x for x in lines if x.startswith("[")]
     assert len(bars) == 3 and not any("\r" in x for x in lines)  # one plain line per chunk
     assert "3/3 conditions" in bars[-1]
@@ -263,7 +273,8 @@ def test_a_chunk_of_another_sweep_or_a_broken_one_is_recomputed(tiny_store, tmp_
     (tmp_path / "results.npz").unlink()
     other = tmp_path / "other"
     sweep.run_sweep(paper_scenario("task_space", n_steps=20),
-                    {"vibration.amplitude": [7.0, 8.0, 9.0]}, out=other, chunk=1)
+                    {"vibration.amplitude": [7.0, 8.0, 9.0]}, out=other, chunk=1,
+                    engine="reference")
     shutil.copy(other / "chunks" / "chunk_00001.npz", tmp_path / "chunks" / "chunk_00001.npz")
     broken = tmp_path / "chunks" / "chunk_00002.npz"
     broken.write_bytes(broken.read_bytes()[:100])  # truncated by a crash
@@ -395,3 +406,145 @@ def test_sweep_scripts_write_quick_runs_apart(monkeypatch):
                 module.main(argv)
     assert [str(o).split("/")[2] for o in outs] == [
         "vibration-quick", "vibration", "push-quick", "push", "object-quick", "object"]
+
+
+# ----------------------------------------------------------------- issue 11: sweeps at scale
+
+
+@pytest.fixture(scope="module")
+def labelled(base):
+    return sweep.run_sweep(base.replace(n_steps=20), AXES, engine="reference")
+
+
+def test_sweep_result_is_labelled_and_equals_single_runs(labelled, base):
+    r = labelled
+    assert r.dims == ("vibration.amplitude", "ball.mass") and r.shape == (3, 2)
+    assert r.grid("rms_tracking_error").shape == (3, 2, 2)
+    np.testing.assert_array_equal(r.coords("vibration.amplitude"), [0.0, 10.0, 60.0])
+    sub = r.sel({"ball.mass": 2.0})
+    assert sub.dims == ("vibration.amplitude",) and sub.n == 3
+    one = r.sel(vibration__amplitude=10.0, ball__mass=0.5)
+    single = simulate.evaluate(base.replace(n_steps=20, vibration__amplitude=10.0, ball__mass=0.5))
+    np.testing.assert_allclose(one["rms_tracking_error"][0], single.rms_tracking_error,
+                               rtol=1e-12)
+    assert set(r.failure_names) <= {"", "dropped", "unstable"}
+    with pytest.raises(KeyError, match="not on the grid"):
+        r.sel({"ball.mass": 1.0})
+
+
+def test_sweep_result_to_xarray(labelled):
+    xr = pytest.importorskip("xarray")
+    ds = labelled.to_xarray()
+    assert isinstance(ds, xr.Dataset)
+    assert ds["peak_stiffness_diag"].dims == ("vibration.amplitude", "ball.mass", "arm",
+                                              "component")
+    got = ds["rms_tracking_error"].sel({"vibration.amplitude": 60.0, "ball.mass": 2.0}).values
+    np.testing.assert_array_equal(got, labelled.grid("rms_tracking_error")[2, 1])
+    assert json.loads(ds.attrs["scenario"])["ball"]["radius"] == 0.25
+
+
+def test_load_sweep_returns_the_same_labelled_result(tmp_path, base):
+    r = sweep.run_sweep(base.replace(n_steps=20), {"vibration.amplitude": [0.0, 5.0]},
+                        out=tmp_path, engine="reference")
+    back = sweep.load_sweep(tmp_path)
+    assert back.dims == r.dims and back.meta["engine"] == "reference"
+    np.testing.assert_array_equal(back.grid("effort"), r.grid("effort"))
+    assert back.scenario == r.scenario
+
+
+def test_samples_are_seeded_and_in_range():
+    ranges = {"vibration.amplitude": (0.0, 10.0), "push.frequency": (0.1, 10.0)}
+    a, b = sweep.sample(ranges, 16, seed=3), sweep.sample(ranges, 16, seed=3)
+    for k, (lo, hi) in ranges.items():
+        np.testing.assert_array_equal(a[k], b[k])
+        assert np.all((a[k] >= lo) & (a[k] <= hi))
+        strata = np.floor((a[k] - lo) / (hi - lo) * 16).astype(int)
+        assert sorted(strata) == list(range(16))  # Latin hypercube: one sample per stratum
+    assert not np.array_equal(sweep.sample(ranges, 16, seed=4)["push.frequency"],
+                              a["push.frequency"])
+    with pytest.raises(ValueError, match="low <= high"):
+        sweep.sample({"ball.mass": (2.0, 1.0)}, 4)
+
+
+def test_a_categorical_axis_equals_separate_sweeps(base, tmp_path):
+    short = base.replace(n_steps=20)
+    amps = [0.0, 10.0]
+    both = sweep.run_sweep(short, {"controller.margin_space": ["joint", "task"],
+                                   "vibration.amplitude": amps}, engine="reference",
+                           out=tmp_path)
+    assert both.dims == ("controller.margin_space", "vibration.amplitude")
+    for label in ("joint", "task"):
+        alone = sweep.run_sweep(short.replace(controller__margin_space=label),
+                                {"vibration.amplitude": amps}, engine="reference")
+        np.testing.assert_array_equal(
+            both.sel({"controller.margin_space": label})["rms_tracking_error"],
+            alone["rms_tracking_error"])
+    back = sweep.load_sweep(tmp_path)
+    np.testing.assert_array_equal(back.grid("effort"), both.grid("effort"))
+
+
+def test_scenario_json_round_trips_exactly():
+    import jax
+
+    sc = paper_scenario("hybrid_external").replace(ball__mass=2.5, controller__margin_space="task",
+                                                   push__point="elbow")
+    again = type(sc).from_dict(json.loads(json.dumps(sc.to_dict())))
+    (la, ta), (lb, tb) = jax.tree_util.tree_flatten(sc), jax.tree_util.tree_flatten(again)
+    assert ta == tb
+    for a, b in zip(la, lb, strict=True):
+        assert np.asarray(a).dtype == np.asarray(b).dtype and np.array_equal(a, b)
+    with pytest.raises(ValueError, match=r"Scenario\.ball\.mas is not a field"):
+        type(sc).from_dict({"ball": {"mas": 1.0}})
+
+
+def test_two_processes_share_a_sweep_and_equal_one(tmp_path):
+    """jax.distributed with two local CPU processes: each computes its share of the chunks
+    into the shared folder, both return the whole result, equal to a single process."""
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    script = (
+        "import json, sys, jax\n"
+        "jax.config.update('jax_enable_x64', True)\n"
+        f"jax.distributed.initialize('localhost:{port}', num_processes=2,"
+        " process_id=int(sys.argv[1]))\n"
+        "from jaxbiman import paper_scenario, run_sweep\n"
+        "r = run_sweep(paper_scenario('task_space', n_steps=20),\n"
+        "              {'vibration.amplitude': [0.0, 2.0, 4.0, 6.0, 8.0]},\n"
+        f"              out={str(tmp_path / 'store')!r}, chunk=1, engine='reference')\n"
+        "print('JSON' + json.dumps(r['rms_tracking_error'].tolist()))\n")
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(i)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    results = []
+    for (stdout, stderr), p in zip(outs, procs, strict=True):
+        assert p.returncode == 0, stderr[-2000:]
+        results.append(np.asarray(json.loads(next(
+            line[4:] for line in stdout.splitlines() if line.startswith("JSON")))))
+    single = sweep.run_sweep(paper_scenario("task_space", n_steps=20),
+                             {"vibration.amplitude": [0.0, 2.0, 4.0, 6.0, 8.0]}, chunk=1,
+                             engine="reference")
+    for r in results:
+        np.testing.assert_allclose(r, single["rms_tracking_error"], rtol=1e-12)
+    by = set()
+    for f in (tmp_path / "store" / "chunks").glob("chunk_*.npz"):
+        with np.load(f) as z:
+            by.add(int(z["__process__"]))
+    assert by == {0, 1}  # both processes computed chunks
+
+
+def test_paper_studies_on_another_base_scenario(tmp_path, capsys):
+    heavy = paper_scenario("task_space").replace(ball__mass=3.0, n_steps=50)
+    for name in ("no_adaptation", "hybrid_external"):
+        sc = paper_scenario(name, base=heavy)
+        assert float(sc.ball.mass) == 3.0 and sc.n_steps == 50
+        reference = paper_scenario(name, n_steps=50)
+        np.testing.assert_array_equal(sc.controller.joint.q_force,
+                                      reference.controller.joint.q_force)
+        assert float(sc.push.amplitude) == float(reference.push.amplitude)
+    line = _cli_error(["reproduce", "--scenario-file", str(tmp_path / "missing.json")], capsys)
+    assert "missing.json" in line
