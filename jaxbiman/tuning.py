@@ -20,7 +20,7 @@ from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
-__all__ = ["default_cost", "TuneResult", "tune"]
+__all__ = ["default_cost", "TuneResult", "tune", "sensitivity", "GAINS"]
 
 
 def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float = 1.0):
@@ -125,3 +125,61 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     return TuneResult(with_gains(theta), np.asarray(costs),
                       {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0,
                       compile_seconds)
+
+
+#: every positive gain of the controller, the paths :func:`sensitivity` differentiates by default.
+GAINS = ("controller.kappa", "controller.margin",
+         "controller.task.q_force", "controller.task.q_stiffness", "controller.task.q_damping",
+         "controller.task.a", "controller.task.b",
+         "controller.joint.q_force", "controller.joint.q_stiffness", "controller.joint.q_damping",
+         "controller.joint.a", "controller.joint.b")
+
+
+def _outputs(summary: Summary):
+    """(mean RMS ||eps_x|| over the hands, effort summed over the arms)."""
+    return jnp.stack([jnp.mean(summary.rms_tracking_error), jnp.sum(summary.effort)])
+
+
+def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) -> list[dict]:
+    """Sensitivity of the tracking error and the effort to every gain at ``base``.
+
+    For each entry of each gain at ``paths`` (all > 0): d(RMS ||eps_x||)/d log(gain) and
+    d(effort)/d log(gain), by reverse-mode autodiff through the whole rollout (reference
+    engine), and, unless ``fd_step`` is None, the same by central finite differences in log
+    space (step ``fd_step``), so each row carries its own check.
+
+    Returns one dict per scalar gain: ``path``, ``index``, ``value``, ``d_rms``, ``d_effort``
+    and, with finite differences, ``fd_rms``, ``fd_effort``.
+    """
+    validate(base)
+    paths = [p for p in paths if np.size(get_path(base, p)) > 0]
+    for p in paths:
+        if np.any(np.asarray(get_path(base, p)) <= 0):
+            raise ValueError(f"sensitivity: {p} must be > 0 (derivatives are in log space), got "
+                             f"{np.asarray(get_path(base, p))}")
+    dtype = jnp.result_type(base.q0)
+    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
+
+    def outputs(th):
+        sc = base
+        for p, v in th.items():
+            sc = set_path(sc, p, jnp.exp(v))
+        return _outputs(evaluate(sc, engine="reference"))
+
+    jac = jax.jit(jax.jacrev(outputs))(theta)  # {path: (2, *shape)}
+    forward = jax.jit(outputs)
+    rows = []
+    for p in paths:
+        values = np.asarray(get_path(base, p), float)
+        for index in np.ndindex(values.shape):
+            d = np.asarray(jac[p])[(slice(None),) + index]
+            row = {"path": p, "index": list(index), "value": float(values[index]),
+                   "d_rms": float(d[0]), "d_effort": float(d[1])}
+            if fd_step is not None:
+                bump = jnp.zeros(values.shape, dtype).at[index].set(fd_step)
+                up = {**theta, p: theta[p] + bump}
+                down = {**theta, p: theta[p] - bump}
+                fd = (np.asarray(forward(up)) - np.asarray(forward(down))) / (2 * fd_step)
+                row.update(fd_rms=float(fd[0]), fd_effort=float(fd[1]))
+            rows.append(row)
+    return rows

@@ -548,3 +548,19 @@ def test_paper_studies_on_another_base_scenario(tmp_path, capsys):
         assert float(sc.push.amplitude) == float(reference.push.amplitude)
     line = _cli_error(["reproduce", "--scenario-file", str(tmp_path / "missing.json")], capsys)
     assert "missing.json" in line
+
+
+def test_sensitivity_to_every_gain_matches_finite_differences():
+    """Issue 10, item 5: d(RMS)/d log(gain) and d(effort)/d log(gain) by autodiff through
+    the rollout against central finite differences, for every entry of every gain."""
+    sc = paper_scenario("hybrid_external", n_steps=100)
+    rows = tuning.sensitivity(sc)
+    assert len(rows) == 47  # kappa, L (6), 3 x 6 + a, b per law
+    for r in rows:
+        for ad, fd in (("d_rms", "fd_rms"), ("d_effort", "fd_effort")):
+            assert r[ad] == pytest.approx(r[fd], rel=1e-4, abs=1e-8 * (1 + abs(r[fd]))), r
+    masked = [r for r in rows if r["path"] == "controller.joint.q_stiffness" and
+              r["index"][0] >= 2]  # Gamma masks joints 3-6: no effect at all
+    assert masked and all(r["d_rms"] == 0.0 and r["d_effort"] == 0.0 for r in masked)
+    with pytest.raises(ValueError, match="controller.joint.q_force must be > 0"):
+        tuning.sensitivity(paper_scenario("task_space", n_steps=10), ["controller.joint.q_force"])
