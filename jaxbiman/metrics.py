@@ -40,6 +40,8 @@ class Accumulator(NamedTuple):
     peak_dj: jax.Array  # (2, n)
     effort: jax.Array  # (2,) sum ||tau_u||^2 dt
     adaptive_effort: jax.Array  # (2,)
+    max_distance: jax.Array  # () max hand distance, m
+    max_speed: jax.Array  # () max |qd| over both arms' joints, rad/s
     failure: jax.Array  # () int32
     failure_time: jax.Array  # () s
 
@@ -64,6 +66,10 @@ class Summary:
         effort: (2,) integral of ||tau_u||^2 dt, N^2 m^2 s.
         adaptive_effort: (2,) integral of ||tau_x + tau_j||^2 dt, N^2 m^2 s.
         duration_s: () live simulated time, s.
+        max_hand_distance_m: () largest distance between the hands while live, m (the ball
+            drops at 2r).
+        max_joint_speed: () largest |qd| of any joint while live, rad/s (the limit is
+            ``Scenario.limits.max_joint_speed``).
     """
 
     completed: jax.Array
@@ -84,6 +90,8 @@ class Summary:
     effort: jax.Array
     adaptive_effort: jax.Array
     duration_s: jax.Array
+    max_hand_distance_m: jax.Array
+    max_joint_speed: jax.Array
 
     def __getitem__(self, key: str):
         return getattr(self, key)
@@ -105,7 +113,7 @@ def init(n: int, dtype=float) -> Accumulator:
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
     zero = jnp.zeros((), dtype)
     return Accumulator(zero, zero, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
-                       jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype))
+                       zero, zero, jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype))
 
 
 def update(acc: Accumulator, row) -> Accumulator:
@@ -136,6 +144,8 @@ def update(acc: Accumulator, row) -> Accumulator:
         peak_dj=keep_max(acc.peak_dj, jnp.abs(row.joint_damping_diag)),
         effort=acc.effort + w * row.dt * jnp.sum(row.tau**2, axis=-1),
         adaptive_effort=acc.adaptive_effort + w * row.dt * jnp.sum(tau_adaptive**2, axis=-1),
+        max_distance=keep_max(acc.max_distance, row.hand_distance),
+        max_speed=keep_max(acc.max_speed, jnp.max(jnp.abs(row.qd))),
         failure=jnp.where(first_failure, row.failure, acc.failure),
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
     )
@@ -163,6 +173,8 @@ def finalize(acc: Accumulator) -> Summary:
         effort=acc.effort,
         adaptive_effort=acc.adaptive_effort,
         duration_s=acc.time,
+        max_hand_distance_m=acc.max_distance,
+        max_joint_speed=acc.max_speed,
     )
 
 

@@ -20,7 +20,8 @@ from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
-__all__ = ["default_cost", "TuneResult", "tune", "sensitivity", "GAINS"]
+__all__ = ["default_cost", "TuneResult", "tune", "sensitivity", "GAINS", "robust_cost",
+           "batch_cost", "tune_robust", "heldout_table"]
 
 
 def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float = 1.0):
@@ -183,3 +184,140 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
                 row.update(fd_rms=float(fd[0]), fd_effort=float(fd[1]))
             rows.append(row)
     return rows
+
+
+# --------------------------------------------------------------------------- robust tuning
+
+
+def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = 1e-6,
+                barrier_weight: float = 1.0, barrier_width: float = 0.01):
+    """Cost of one rollout for tuning over many conditions: mean RMS ||eps_x|| of the hands +
+    ``effort_weight`` x effort per second + smooth barriers on the limits + 10 per unit of
+    horizon lost to a failure.
+
+    The barriers are softplus terms, ``barrier_weight * log(1 + exp((x / x_max - 1) /
+    barrier_width))`` for the hand distance against 2r, the joint speed against
+    ``limits.max_joint_speed`` and the hand error against ``limits.max_position_error``: small
+    far from a limit, they grow smoothly as a run approaches it, so the gradient pushes away
+    from a drop before it happens, and a run that still fails keeps a non-zero gradient.
+    """
+    horizon = sc.n_steps * sc.control_dt
+    lost = 1.0 - summary.duration_s / horizon
+    effort_rate = jnp.sum(summary.effort) / jnp.maximum(summary.duration_s, 1e-9)
+    ratios = (summary.max_hand_distance_m / (2.0 * sc.ball.radius),
+              summary.max_joint_speed / sc.limits.max_joint_speed,
+              jnp.max(summary.max_position_error_m) / sc.limits.max_position_error)
+    barrier = sum(jax.nn.softplus((r - 1.0) / barrier_width) for r in ratios)
+    return (jnp.mean(summary.rms_tracking_error) + effort_weight * effort_rate
+            + barrier_weight * barrier + 10.0 * lost)
+
+
+def batch_cost(costs, cvar: float | None = None):
+    """Mean of a batch of per-rollout costs, or with ``cvar = alpha`` in (0, 1] the mean of the
+    worst ceil(alpha B) of them (conditional value at risk)."""
+    if cvar is None:
+        return jnp.mean(costs)
+    if not 0.0 < cvar <= 1.0:
+        raise ValueError(f"cvar = {cvar!r} is out of range: allowed (0, 1]")
+    k = max(1, int(np.ceil(cvar * costs.shape[0])))
+    return jnp.mean(jax.lax.top_k(costs, k)[0])
+
+
+def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
+                learning_rate: float = 0.05, cvar: float | None = None,
+                effort_weight: float = 1e-6, optimizer=None, progress=None) -> TuneResult:
+    """Tune the gains at ``paths`` over a batch of conditions by gradient descent.
+
+    Args:
+        base: starting scenario; its values at ``paths`` are the initial gains (> 0).
+        paths: dotted paths of the gains, tuned in log space.
+        train: the training conditions, ``{path: (B,) values}`` (e.g. from
+            :func:`jaxbiman.sweep.sample`), one value per condition.
+        steps, learning_rate, optimizer, progress: as for :func:`tune`.
+        cvar: None (mean over the batch) or alpha for the mean of the worst alpha-fraction.
+        effort_weight: weight of the effort rate in :func:`robust_cost`.
+
+    The batch runs under ``vmap`` inside one ``value_and_grad`` on the reference engine with
+    ``jax.checkpoint`` on the scan body, so memory stays bounded on long horizons.
+    ``TuneResult.cost`` is the batch cost before each update and after the last.
+    """
+    from .sweep import batched_scenario
+
+    validate(base)
+    if isinstance(paths, str):
+        raise ValueError(f"tune_robust: paths must be a list of dotted paths, got {paths!r}")
+    paths = list(paths)
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"tune_robust: steps = {steps!r} is out of range: allowed int >= 1")
+    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"tune_robust: learning_rate = {learning_rate!r} is out of range: "
+                         f"allowed finite > 0")
+    lengths = {k: len(np.atleast_1d(v)) for k, v in train.items()}
+    if not train or len(set(lengths.values())) != 1:
+        raise ValueError(f"tune_robust: train needs >= 1 path with the same number of values "
+                         f"each, got {lengths}")
+    batched, in_axes = batched_scenario(base, {k: np.atleast_1d(v) for k, v in train.items()})
+    validate(batched, batched=True)
+    dtype = jnp.result_type(base.q0)
+    for p in paths:
+        if np.any(np.asarray(get_path(base, p)) <= 0):
+            raise ValueError(f"tune_robust: {p} must be > 0 to be tuned in log space")
+    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
+
+    def per_condition(sc):
+        s = evaluate(sc, engine="reference", checkpoint=True)
+        return robust_cost(s, sc, effort_weight=effort_weight)
+
+    def loss(th):
+        sc = batched
+        for p, v in th.items():
+            sc = set_path(sc, p, jnp.exp(v))
+        return batch_cost(jax.vmap(per_condition, in_axes=(in_axes,))(sc), cvar)
+
+    if progress:
+        progress(f"compiling the batched gradient ({lengths.popitem()[1]} conditions x "
+                 f"{base.n_steps} steps) ...")
+    t0 = time.perf_counter()
+    value_and_grad = jax.jit(jax.value_and_grad(loss)).lower(theta).compile()
+    compile_seconds = time.perf_counter() - t0
+    opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate))
+    state = opt.init(theta)
+    costs, history = [], {p: [] for p in paths}
+    t0 = time.perf_counter()
+    for i in range(steps + 1):
+        value, grad = value_and_grad(theta)
+        costs.append(float(value))
+        for p in paths:
+            history[p].append(np.exp(np.asarray(theta[p])))
+        if progress:
+            progress(f"step {i:3d}/{steps}: batch cost {float(value):.5f}")
+        if i == steps:
+            break
+        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
+            raise FloatingPointError(f"tune_robust: non-finite gradient at step {i}")
+        updates, state = opt.update(grad, state, theta)
+        theta = optax.apply_updates(theta, updates)
+    tuned = base
+    for p, v in theta.items():
+        tuned = set_path(tuned, p, jnp.exp(v))
+    return TuneResult(tuned, np.asarray(costs), {p: np.stack(v) for p, v in history.items()},
+                      time.perf_counter() - t0, compile_seconds)
+
+
+def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "reference") -> dict:
+    """Compare scenarios (e.g. ``{"paper gains": sc0, "tuned": result.scenario}``) on the
+    same held-out conditions ``{path: (N,) values}``: per scenario the success rate, the mean
+    and worst RMS ||eps_x|| over the completed runs and their mean effort (N^2 m^2 s)."""
+    from .sweep import run_sweep
+
+    table = {}
+    for label, sc in scenarios.items():
+        r = run_sweep(sc, conditions, product=False, engine=engine)
+        ok = np.asarray(r["completed"], bool)
+        rms = np.asarray(r["rms_tracking_error"]).mean(axis=1)
+        effort = np.asarray(r["effort"]).sum(axis=1)
+        table[label] = {"conditions": int(ok.size), "success_rate": float(ok.mean()),
+                        "mean_rms": float(rms[ok].mean()) if ok.any() else None,
+                        "worst_rms": float(rms[ok].max()) if ok.any() else None,
+                        "mean_effort": float(effort[ok].mean()) if ok.any() else None}
+    return table

@@ -564,3 +564,44 @@ def test_sensitivity_to_every_gain_matches_finite_differences():
     assert masked and all(r["d_rms"] == 0.0 and r["d_effort"] == 0.0 for r in masked)
     with pytest.raises(ValueError, match="controller.joint.q_force must be > 0"):
         tuning.sensitivity(paper_scenario("task_space", n_steps=10), ["controller.joint.q_force"])
+
+
+def test_robust_cost_has_a_gradient_before_and_after_a_drop():
+    """Issue 10: the smooth barrier pushes away from the drop distance; a run that fails still
+    has a finite, non-zero gradient (the failure penalty alone has none)."""
+    import jax
+    import jax.numpy as jnp
+
+    dropped = paper_scenario("no_adaptation", n_steps=200)  # drops at 0.149 s
+
+    def cost(margin):
+        sc = dropped.replace(controller__margin=margin)
+        return tuning.robust_cost(simulate.evaluate(sc), sc)
+
+    assert not bool(simulate.evaluate(dropped).completed)
+    g = np.asarray(jax.grad(cost)(dropped.controller.margin))
+    assert np.all(np.isfinite(g)) and np.any(g != 0)
+    costs = jnp.array([1.0, 5.0, 2.0, 4.0])
+    assert float(tuning.batch_cost(costs)) == 3.0
+    assert float(tuning.batch_cost(costs, cvar=0.5)) == 4.5  # the worst half
+    with pytest.raises(ValueError, match="cvar"):
+        tuning.batch_cost(costs, cvar=0.0)
+
+
+def test_robust_tuning_lowers_the_batch_cost_and_reports_held_out():
+    import jaxbiman as jb
+
+    base = paper_scenario("hybrid_external", n_steps=100)
+    train = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3,
+                      seed=0)
+    res = tuning.tune_robust(base, ["controller.margin"], train, steps=2, learning_rate=0.1,
+                             cvar=0.67)
+    assert res.cost[-1] < res.cost[0] and np.all(np.isfinite(res.cost))
+    held = jb.sample({"push.amplitude": (50.0, 150.0), "push.frequency": (0.2, 8.0)}, 3,
+                     seed=1)
+    table = tuning.heldout_table({"paper": base, "tuned": res.scenario}, held)
+    for row in table.values():
+        assert row["conditions"] == 3 and 0.0 <= row["success_rate"] <= 1.0
+    with pytest.raises(ValueError, match="same number of values"):
+        tuning.tune_robust(base, ["controller.margin"], {"push.amplitude": [1.0, 2.0],
+                                                         "push.frequency": [1.0]})

@@ -545,6 +545,13 @@ def metrics_final(acc_t, like):
     return like.__class__(*(merge(x) for x in acc_t))
 
 
+def _max_abs(values):
+    out = None
+    for x in values:
+        out = jnp.abs(x) if out is None else jnp.maximum(out, jnp.abs(x))
+    return out
+
+
 def metrics_update(acc, row: Row):
     """Fold one row into a tuple-form ``metrics.Accumulator``; equals ``metrics.update``."""
     live = row.alive
@@ -587,6 +594,8 @@ def metrics_update(acc, row: Row):
         effort=tuple(e + w * row.dt * t2 for e, t2 in zip(acc.effort, tau2, strict=True)),
         adaptive_effort=tuple(e + w * row.dt * t2 for e, t2 in zip(acc.adaptive_effort, tau_a2,
                                                                    strict=True)),
+        max_distance=keep_max(acc.max_distance, row.hand_distance),
+        max_speed=keep_max(acc.max_speed, _max_abs(x for arm in row.qd for x in arm)),
         failure=jnp.where(first_failure, row.failure, acc.failure),
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
     )
