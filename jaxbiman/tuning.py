@@ -32,6 +32,30 @@ def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float =
     return jnp.mean(summary.rms_tracking_error) + effort_weight * effort_rate + 10.0 * lost
 
 
+def _log_bounds(bounds, base, paths, dtype, who: str) -> dict:
+    """``{path: (low, high)}`` gain bounds as log-space (low, high) arrays, checked."""
+    out = {}
+    for p, pair in (bounds or {}).items():
+        if p not in paths:
+            raise ValueError(f"{who}: bounds name {p}, which is not among the tuned paths")
+        try:
+            low, high = (np.broadcast_to(np.asarray(b, float), np.shape(get_path(base, p)))
+                         for b in pair)
+        except (TypeError, ValueError):
+            raise ValueError(f"{who}: bounds[{p!r}] wants (low, high), each a number or an "
+                             f"array of the gain's shape, got {pair!r}") from None
+        value = np.asarray(get_path(base, p), float)
+        if np.any(low <= 0) or np.any(high < low) or np.any(value < low) or np.any(value > high):
+            raise ValueError(f"{who}: bounds[{p!r}] must satisfy 0 < low <= gain <= high, got "
+                             f"low {low}, gain {value}, high {high}")
+        out[p] = (jnp.log(jnp.asarray(low, dtype)), jnp.log(jnp.asarray(high, dtype)))
+    return out
+
+
+def _clip(theta: dict, log_bounds: dict) -> dict:
+    return {p: (jnp.clip(v, *log_bounds[p]) if p in log_bounds else v) for p, v in theta.items()}
+
+
 @dataclasses.dataclass
 class TuneResult:
     """Outcome of :func:`tune`: the tuned scenario and the history of cost and gains."""
@@ -44,7 +68,8 @@ class TuneResult:
 
 
 def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
-         cost: Callable | None = None, optimizer=None, progress=None) -> TuneResult:
+         cost: Callable | None = None, optimizer=None, progress=None,
+         bounds: dict | None = None) -> TuneResult:
     """Minimise ``cost(evaluate(scenario))`` over the gains at ``paths`` by gradient descent.
 
     Args:
@@ -55,6 +80,8 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         cost: ``Summary -> scalar``; default :func:`default_cost` over the base horizon.
         optimizer: an ``optax.GradientTransformation`` to use instead of Adam.
         progress: callable taking one line of text per update.
+        bounds: optional ``{path: (low, high)}`` box for some gains (numbers or arrays of the
+            gain's shape, 0 < low <= initial gain <= high); each update is projected into it.
     """
     validate(base)
     if isinstance(paths, str):
@@ -85,6 +112,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
     dtype = jnp.result_type(base.q0)  # log-gains in the scenario's precision
     theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
+    log_bounds = _log_bounds(bounds, base, paths, dtype, "tune")
 
     def with_gains(theta):
         sc = base
@@ -122,7 +150,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
             raise FloatingPointError(f"tune: non-finite gradient at step {i}")
         updates, state = opt.update(grad, state, theta)
-        theta = optax.apply_updates(theta, updates)
+        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
     return TuneResult(with_gains(theta), np.asarray(costs),
                       {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0,
                       compile_seconds)
@@ -225,7 +253,8 @@ def batch_cost(costs, cvar: float | None = None):
 
 def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
                 learning_rate: float = 0.05, cvar: float | None = None,
-                effort_weight: float = 1e-6, optimizer=None, progress=None) -> TuneResult:
+                effort_weight: float = 1e-6, optimizer=None, progress=None,
+                bounds: dict | None = None) -> TuneResult:
     """Tune the gains at ``paths`` over a batch of conditions by gradient descent.
 
     Args:
@@ -236,6 +265,7 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         steps, learning_rate, optimizer, progress: as for :func:`tune`.
         cvar: None (mean over the batch) or alpha for the mean of the worst alpha-fraction.
         effort_weight: weight of the effort rate in :func:`robust_cost`.
+        bounds: optional box for some gains, as for :func:`tune`.
 
     The batch runs under ``vmap`` inside one ``value_and_grad`` on the reference engine with
     ``jax.checkpoint`` on the scan body, so memory stays bounded on long horizons.
@@ -263,6 +293,7 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         if np.any(np.asarray(get_path(base, p)) <= 0):
             raise ValueError(f"tune_robust: {p} must be > 0 to be tuned in log space")
     theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
+    log_bounds = _log_bounds(bounds, base, paths, dtype, "tune_robust")
 
     def per_condition(sc):
         s = evaluate(sc, engine="reference", checkpoint=True)
@@ -296,7 +327,7 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
             raise FloatingPointError(f"tune_robust: non-finite gradient at step {i}")
         updates, state = opt.update(grad, state, theta)
-        theta = optax.apply_updates(theta, updates)
+        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
     tuned = base
     for p, v in theta.items():
         tuned = set_path(tuned, p, jnp.exp(v))

@@ -90,6 +90,18 @@ def test_tuning_lowers_the_cost(base):
     res = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
     assert res.cost[-1] < res.cost[0]
     assert np.all(res.params["controller.margin"][-1] > 0)
+    # the same descent inside a box: every step stays in it, and the box binds
+    paper = np.asarray(base.controller.margin)
+    boxed = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2,
+                        bounds={"controller.margin": (0.9 * paper, 1.1 * paper)})
+    history = boxed.params["controller.margin"]
+    assert np.all(history >= 0.9 * paper * (1 - 1e-12))
+    assert np.all(history <= 1.1 * paper * (1 + 1e-12))
+    moved = np.abs(res.params["controller.margin"][-1] / paper - 1) > 0.1
+    assert moved.any()  # unbounded, some entry left the box
+    np.testing.assert_allclose(np.abs(history[-1][moved] / paper[moved] - 1), 0.1, rtol=1e-9)
+    with pytest.raises(ValueError, match="0 < low <= gain <= high"):
+        tuning.tune(base, ["controller.margin"], steps=1, bounds={"controller.margin": (6, 7)})
     with pytest.raises(ValueError, match="controller.joint.q_force"):
         tuning.tune(base, ["controller.joint.q_force"], steps=1)  # zero gains: not in log space
 
