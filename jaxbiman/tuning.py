@@ -56,6 +56,78 @@ def _clip(theta: dict, log_bounds: dict) -> dict:
     return {p: (jnp.clip(v, *log_bounds[p]) if p in log_bounds else v) for p, v in theta.items()}
 
 
+def _checked_paths(who: str, base: Scenario, paths, steps, learning_rate, optimizer) -> list:
+    """The tuned paths as a list, after checking them and the descent's arguments."""
+    validate(base)
+    if isinstance(paths, str):
+        raise ValueError(f"{who}: paths must be a list of dotted paths, got the string "
+                         f"{paths!r}; write [{paths!r}]")
+    paths = list(paths)
+    if len(set(paths)) != len(paths):
+        raise ValueError(f"{who}: a path is given twice in {paths}")
+    if not paths:
+        raise ValueError(f"{who}: paths is empty; name at least one gain, e.g. "
+                         "['controller.margin']")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"{who}: steps = {steps!r} is out of range: allowed int >= 1")
+    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"{who}: learning_rate = {learning_rate!r} is out of range: allowed "
+                         f"finite > 0")
+    for p in paths:
+        value = get_path(base, p)
+        if not isinstance(value, (jax.Array, np.ndarray, float, int)) or isinstance(value, bool) \
+                or not np.issubdtype(np.asarray(value).dtype, np.floating):
+            raise ValueError(f"{who}: {p} is not a real-valued gain (it holds "
+                             f"{type(value).__name__} {value!r:.40}); only array fields are "
+                             f"tuned, static choices and sub-models are not")
+        if np.any(np.asarray(value) <= 0):
+            raise ValueError(f"{who}: {p} must be > 0 to be tuned in log space, got "
+                             f"{np.asarray(value)}")
+    return paths
+
+
+def _with_gains(sc: Scenario, theta: dict) -> Scenario:
+    """``sc`` with the gains exp(theta[path]) at each path."""
+    for p, v in theta.items():
+        sc = set_path(sc, p, jnp.exp(v))
+    return sc
+
+
+def _descend(who: str, loss, theta: dict, *, steps: int, opt, log_bounds: dict, progress,
+             compiling: str, label: str = "cost"):
+    """Compile ``value_and_grad(loss)`` once, then ``steps`` updates of ``opt`` on the
+    log-gains ``theta``, each projected into ``log_bounds``. Returns ``(theta, costs,
+    history, seconds, compile_seconds)``; costs and history have ``steps + 1`` entries."""
+    if progress:
+        progress(compiling)
+    t0 = time.perf_counter()
+    value_and_grad = jax.jit(jax.value_and_grad(loss)).lower(theta).compile()
+    compile_seconds = time.perf_counter() - t0
+    if progress:
+        progress(f"compiled in {compile_seconds:.1f} s")
+    state = opt.init(theta)
+    costs, history = [], {p: [] for p in theta}
+    t0 = time.perf_counter()
+    for i in range(steps + 1):
+        value, grad = value_and_grad(theta)
+        costs.append(float(value))
+        for p in theta:
+            history[p].append(np.exp(np.asarray(theta[p])))
+        if progress:
+            elapsed = time.perf_counter() - t0
+            left = elapsed / (i + 1) * (steps - i)
+            progress(f"step {i:3d}/{steps}: {label} {float(value):.5f}  "
+                     f"({elapsed:.1f} s, about {left:.0f} s left)")
+        if i == steps:
+            break
+        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
+            raise FloatingPointError(f"{who}: non-finite gradient at step {i}")
+        updates, state = opt.update(grad, state, theta)
+        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
+    return (theta, np.asarray(costs), {p: np.stack(v) for p, v in history.items()},
+            time.perf_counter() - t0, compile_seconds)
+
+
 @dataclasses.dataclass
 class TuneResult:
     """Outcome of :func:`tune`: the tuned scenario and the history of cost and gains."""
@@ -83,77 +155,20 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         bounds: optional ``{path: (low, high)}`` box for some gains (numbers or arrays of the
             gain's shape, 0 < low <= initial gain <= high); each update is projected into it.
     """
-    validate(base)
-    if isinstance(paths, str):
-        raise ValueError(f"tune: paths must be a list of dotted paths, got the string "
-                         f"{paths!r}; write [{paths!r}]")
-    paths = list(paths)
-    if len(set(paths)) != len(paths):
-        raise ValueError(f"tune: a path is given twice in {paths}")
-    if not paths:
-        raise ValueError("tune: paths is empty; name at least one gain, e.g. "
-                         "['controller.margin']")
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"tune: steps = {steps!r} is out of range: allowed int >= 1")
-    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"tune: learning_rate = {learning_rate!r} is out of range: allowed "
-                         f"finite > 0")
-    for p in paths:
-        value = get_path(base, p)
-        if not isinstance(value, (jax.Array, np.ndarray, float, int)) or isinstance(value, bool) \
-                or not np.issubdtype(np.asarray(value).dtype, np.floating):
-            raise ValueError(f"tune: {p} is not a real-valued gain (it holds "
-                             f"{type(value).__name__} {value!r:.40}); only array fields are "
-                             f"tuned, static choices and sub-models are not")
-        if np.any(np.asarray(get_path(base, p)) <= 0):
-            raise ValueError(f"tune: {p} must be > 0 to be tuned in log space, got "
-                             f"{np.asarray(get_path(base, p))}")
+    paths = _checked_paths("tune", base, paths, steps, learning_rate, optimizer)
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
     dtype = jnp.result_type(base.q0)  # log-gains in the scenario's precision
     theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
     log_bounds = _log_bounds(bounds, base, paths, dtype, "tune")
-
-    def with_gains(theta):
-        sc = base
-        for p, v in theta.items():
-            sc = set_path(sc, p, jnp.exp(v))
-        return sc
-
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
     # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
-    value_and_grad = jax.jit(jax.value_and_grad(
-        lambda th: cost(evaluate(with_gains(th), engine="reference"))))
-    if progress:
-        progress(f"compiling the gradient of the cost over {base.n_steps} control steps ...")
-    t0 = time.perf_counter()
-    value_and_grad = value_and_grad.lower(theta).compile()
-    compile_seconds = time.perf_counter() - t0
-    if progress:
-        progress(f"compiled in {compile_seconds:.1f} s")
-    opt = optimizer or optax.adam(learning_rate)
-    state = opt.init(theta)
-    costs, history = [], {p: [] for p in paths}
-    t0 = time.perf_counter()
-    for i in range(steps + 1):
-        value, grad = value_and_grad(theta)
-        costs.append(float(value))
-        for p in paths:
-            history[p].append(np.exp(np.asarray(theta[p])))
-        if progress:
-            elapsed = time.perf_counter() - t0
-            left = elapsed / (i + 1) * (steps - i)
-            progress(f"step {i:3d}/{steps}: cost {float(value):.5f}  "
-                     f"({elapsed:.1f} s, about {left:.0f} s left)")
-        if i == steps:
-            break
-        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
-            raise FloatingPointError(f"tune: non-finite gradient at step {i}")
-        updates, state = opt.update(grad, state, theta)
-        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
-    return TuneResult(with_gains(theta), np.asarray(costs),
-                      {p: np.stack(v) for p, v in history.items()}, time.perf_counter() - t0,
-                      compile_seconds)
+    theta, costs, history, seconds, compile_seconds = _descend(
+        "tune", lambda th: cost(evaluate(_with_gains(base, th), engine="reference")), theta,
+        steps=steps, opt=optimizer or optax.adam(learning_rate), log_bounds=log_bounds,
+        progress=progress,
+        compiling=f"compiling the gradient of the cost over {base.n_steps} control steps ...")
+    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds)
 
 
 #: every positive gain of the controller, the paths :func:`sensitivity` differentiates by default.
@@ -190,10 +205,7 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
     theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
 
     def outputs(th):
-        sc = base
-        for p, v in th.items():
-            sc = set_path(sc, p, jnp.exp(v))
-        return _outputs(evaluate(sc, engine="reference"))
+        return _outputs(evaluate(_with_gains(base, th), engine="reference"))
 
     jac = jax.jit(jax.jacrev(outputs))(theta)  # {path: (2, *shape)}
     forward = jax.jit(outputs)
@@ -273,15 +285,7 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
     """
     from .sweep import batched_scenario
 
-    validate(base)
-    if isinstance(paths, str):
-        raise ValueError(f"tune_robust: paths must be a list of dotted paths, got {paths!r}")
-    paths = list(paths)
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"tune_robust: steps = {steps!r} is out of range: allowed int >= 1")
-    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"tune_robust: learning_rate = {learning_rate!r} is out of range: "
-                         f"allowed finite > 0")
+    paths = _checked_paths("tune_robust", base, paths, steps, learning_rate, optimizer)
     lengths = {k: len(np.atleast_1d(v)) for k, v in train.items()}
     if not train or len(set(lengths.values())) != 1:
         raise ValueError(f"tune_robust: train needs >= 1 path with the same number of values "
@@ -289,9 +293,6 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
     batched, in_axes = batched_scenario(base, {k: np.atleast_1d(v) for k, v in train.items()})
     validate(batched, batched=True)
     dtype = jnp.result_type(base.q0)
-    for p in paths:
-        if np.any(np.asarray(get_path(base, p)) <= 0):
-            raise ValueError(f"tune_robust: {p} must be > 0 to be tuned in log space")
     theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
     log_bounds = _log_bounds(bounds, base, paths, dtype, "tune_robust")
 
@@ -300,39 +301,15 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         return robust_cost(s, sc, effort_weight=effort_weight)
 
     def loss(th):
-        sc = batched
-        for p, v in th.items():
-            sc = set_path(sc, p, jnp.exp(v))
-        return batch_cost(jax.vmap(per_condition, in_axes=(in_axes,))(sc), cvar)
+        costs = jax.vmap(per_condition, in_axes=(in_axes,))(_with_gains(batched, th))
+        return batch_cost(costs, cvar)
 
-    if progress:
-        progress(f"compiling the batched gradient ({lengths.popitem()[1]} conditions x "
-                 f"{base.n_steps} steps) ...")
-    t0 = time.perf_counter()
-    value_and_grad = jax.jit(jax.value_and_grad(loss)).lower(theta).compile()
-    compile_seconds = time.perf_counter() - t0
-    opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate))
-    state = opt.init(theta)
-    costs, history = [], {p: [] for p in paths}
-    t0 = time.perf_counter()
-    for i in range(steps + 1):
-        value, grad = value_and_grad(theta)
-        costs.append(float(value))
-        for p in paths:
-            history[p].append(np.exp(np.asarray(theta[p])))
-        if progress:
-            progress(f"step {i:3d}/{steps}: batch cost {float(value):.5f}")
-        if i == steps:
-            break
-        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
-            raise FloatingPointError(f"tune_robust: non-finite gradient at step {i}")
-        updates, state = opt.update(grad, state, theta)
-        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
-    tuned = base
-    for p, v in theta.items():
-        tuned = set_path(tuned, p, jnp.exp(v))
-    return TuneResult(tuned, np.asarray(costs), {p: np.stack(v) for p, v in history.items()},
-                      time.perf_counter() - t0, compile_seconds)
+    theta, costs, history, seconds, compile_seconds = _descend(
+        "tune_robust", loss, theta, steps=steps, log_bounds=log_bounds, progress=progress,
+        opt=optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate)),
+        compiling=f"compiling the batched gradient ({next(iter(lengths.values()))} conditions "
+                  f"x {base.n_steps} steps) ...", label="batch cost")
+    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds)
 
 
 def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "reference") -> dict:
