@@ -31,7 +31,7 @@ from .simulate import Log, evaluate, rollout
 from .sweep import SweepResult, load_sweep, run_sweep, sample
 from .trajectory import MinimumJerk
 from .trees import cast_floating
-from .tuning import tune
+from .tuning import RobustObjective, tune, tune_robust
 
 __version__ = "0.1.0"
 
@@ -55,6 +55,8 @@ __all__ = [
     "run_sweep",
     "load_sweep",
     "sample",
+    "RobustObjective",
+    "tune_robust",
     "SweepResult",
     "summarise",
     "tune",

@@ -127,13 +127,13 @@ def _summary_metrics() -> tuple:
     return tuple(f.name for f in dataclasses.fields(Summary))
 
 
-def _read_json(path) -> dict:
+def _read_json(path, flag: str = "--scenario-file") -> dict:
     import json
 
     try:
         return json.loads(Path(path).read_text())
     except json.JSONDecodeError as err:
-        raise ValueError(f"--scenario-file {path}: not JSON ({err})") from None
+        raise ValueError(f"{flag} {path}: not JSON ({err})") from None
 
 
 def _base_scenario(args, **overrides):
@@ -143,8 +143,11 @@ def _base_scenario(args, **overrides):
 
     if args.scenario_file:
         sc = Scenario.from_dict(_read_json(args.scenario_file))
-        return sc.replace(**overrides) if overrides else sc
-    return paper_scenario(args.scenario, **overrides)
+        sc = sc.replace(**overrides) if overrides else sc
+    else:
+        sc = paper_scenario(args.scenario, **overrides)
+    gains = getattr(args, "gains", None)
+    return sc.with_gains(_read_json(gains, "--gains")) if gains else sc
 
 
 def _sweep(args) -> int:
@@ -186,33 +189,109 @@ def _sweep(args) -> int:
     return 0
 
 
+def _parse_conditions(text: str):
+    """``--train``/``--heldout`` SPEC: ``PATH=LOW:HIGH[,PATH=LOW:HIGH...][,n=N][,seed=S]``
+    (a Latin hypercube of N conditions, default 16, seed 0) or a JSON file ``{path: [values]}``.
+    Returns ``(conditions, spec)`` with ``spec`` the text, for the record."""
+    import json
+
+    import numpy as np
+
+    if text.endswith(".json"):
+        try:
+            doc = json.loads(Path(text).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise argparse.ArgumentTypeError(f"{text}: {err}") from None
+        if not isinstance(doc, dict) or not doc:
+            raise argparse.ArgumentTypeError(f"{text}: wants {{path: [values]}}")
+        return {k: np.atleast_1d(np.asarray(v, float)) for k, v in doc.items()}, text
+    ranges, n, seed = {}, 16, 0
+    for part in text.split(","):
+        key, eq, value = part.partition("=")
+        try:
+            if not eq:
+                raise ValueError("each part is KEY=VALUE")
+            if key == "n":
+                n = int(value)
+                if n < 1:
+                    raise ValueError(f"n must be >= 1, got {n}")
+            elif key == "seed":
+                seed = int(value)
+            else:
+                low, high = (float(v) for v in value.split(":"))
+                if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+                    raise ValueError(f"{key} wants LOW:HIGH, finite with LOW <= HIGH")
+                ranges[key] = (low, high)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: {err} (SPEC is PATH=LOW:HIGH,...,n=N,seed=S or a .json file)"
+            ) from None
+    if not ranges:
+        raise argparse.ArgumentTypeError(f"{text!r}: name at least one PATH=LOW:HIGH")
+    from .sweep import sample
+
+    return sample(ranges, n, seed=seed), text
+
+
 def _tune(args) -> int:
     import json
-    from pathlib import Path
 
     from . import plots, progress
     from .tuning import tune
 
     overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
     base = _base_scenario(args, **overrides)
+    if args.train is not None:
+        return _tune_robust(args, base)
+    for flag in ("heldout", "compare", "cvar"):
+        if getattr(args, flag) is not None:
+            raise UsageError(f"--{flag} needs --train (the batch of conditions to tune over)")
     res = tune(base, args.param, steps=args.steps, learning_rate=args.lr,
                progress=progress.printer())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"scenario": args.scenario, "cost": res.cost.tolist(), "seconds": res.seconds,
-           "initial": {p: v[0].tolist() for p, v in res.params.items()},
-           "tuned": {p: v[-1].tolist() for p, v in res.params.items()}}
-    (out / "tune.json").write_text(json.dumps(doc, indent=1))
-    # the tuned scenario, loadable back: jaxbiman sweep --scenario-file out/tuned_scenario.json
+    doc = {"scenario": args.scenario, "method": res.method, "gains": res.gains(),
+           "cost": res.cost.tolist(), "seconds": res.seconds,
+           "initial": {p: v[0].tolist() for p, v in res.params.items()}}
+    # the gains, loadable back: Scenario.with_gains("out/tune/tuned.json") or sweep --gains
+    (out / "tuned.json").write_text(json.dumps(doc, indent=1))
     (out / "tuned_scenario.json").write_text(json.dumps(res.scenario.to_dict(), indent=1))
     fig, ax = plots.plt.subplots(figsize=(5, 3.5), constrained_layout=True)
     ax.plot(res.cost, "-o", ms=3)
     ax.set_xlabel("update")
     ax.set_ylabel("cost")
     ax.set_title(f"tuning {', '.join(args.param)}")
-    fig.savefig(out / "tune.png", dpi=110)
+    fig.savefig(out / "cost.png", dpi=110)
     print(json.dumps({"initial_cost": doc["cost"][0], "final_cost": doc["cost"][-1],
-                      "tuned": doc["tuned"]}, indent=1))
+                      "tuned": doc["gains"], "out": str(out)}, indent=1))
+    return 0
+
+
+def _tune_robust(args, base) -> int:
+    import json
+
+    from . import progress
+    from .tuning import RobustObjective
+    from .tuning_study import check_disjoint, compare, write_study
+
+    train, train_spec = args.train
+    objective = RobustObjective(base, args.param, train, cvar=args.cvar,
+                                effort_weight=args.effort_weight, engine=args.engine)
+    heldout = {}
+    for conditions, spec in args.heldout or []:
+        check_disjoint(base, train, conditions)
+        heldout[spec] = conditions
+    show = progress.printer()
+    study = compare(objective, heldout or {}, steps=args.steps, learning_rate=args.lr,
+                    cma=args.compare == "cma", cma_budget_factor=args.cma_budget,
+                    population=args.population, sigma=args.sigma, seed=args.seed,
+                    progress=show)
+    show.close()
+    written = write_study(args.out, study)
+    print(json.dumps({"train": train_spec, "conditions": objective.conditions,
+                      "initial_cost": float(study["gradient"].cost[0]),
+                      "equal_budget": study["equal_budget"], "heldout": study["heldout"],
+                      "wrote": [str(p) for p in written]}, indent=1))
     return 0
 
 
@@ -278,6 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "scenario.json or tune's tuned_scenario.json) instead of --scenario")
     sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS,
                     help="paper scenario to start from")
+    sw.add_argument("--gains", default=None, metavar="FILE",
+                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
     sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
                     metavar="PATH=VALUES", help="e.g. vibration.amplitude=0:20:21 or "
                     "vibration.frequency=50,100,200 (repeat for a grid)")
@@ -302,13 +383,43 @@ def build_parser() -> argparse.ArgumentParser:
                          "scenario.json or tune's tuned_scenario.json) instead of --scenario")
     tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS,
                     help="paper scenario to start from")
+    tu.add_argument("--gains", default=None, metavar="FILE",
+                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
     tu.add_argument("--param", action="append", required=True, metavar="PATH",
                     help="gain to tune, e.g. controller.margin (repeatable)")
-    tu.add_argument("--steps", type=_positive_int, default=20, help="optimiser updates")
-    tu.add_argument("--lr", type=_positive_float, default=0.05, help="Adam step on log-gains")
+    tu.add_argument("--train", type=_parse_conditions, default=None, metavar="SPEC",
+                    help="tune over this batch of conditions: PATH=LOW:HIGH,...,n=N,seed=S "
+                         "(Latin hypercube; n=16, seed=0 unless given) or a JSON file "
+                         "{path: [values]}; without it, tune the one scenario")
+    tu.add_argument("--heldout", type=_parse_conditions, action="append", default=None,
+                    metavar="SPEC", help="held-out conditions (as --train, disjoint from it) "
+                    "on which paper and tuned gains are compared (repeatable)")
+    tu.add_argument("--compare", choices=["cma"], default=None,
+                    help="also tune by CMA-ES (evosax) at the gradient's budget")
+    tu.add_argument("--cma-budget", type=_positive_float, default=1.0, metavar="X",
+                    help="CMA-ES budget as a multiple of the gradient run's")
+    tu.add_argument("--population", type=_positive_int, default=16,
+                    help="CMA-ES gain sets per generation")
+    tu.add_argument("--sigma", type=_positive_float, default=0.3,
+                    help="CMA-ES initial step on the log-gains")
+    tu.add_argument("--seed", type=int, default=0, help="CMA-ES sampling seed")
+    tu.add_argument("--cvar", type=_positive_float, default=None, metavar="ALPHA",
+                    help="cost over the batch: mean of the worst ALPHA fraction (default: "
+                         "the mean)")
+    tu.add_argument("--effort-weight", type=float, default=1e-6,
+                    help="weight of the effort rate in the robust cost")
+    tu.add_argument("--engine", default="reference", choices=["fast", "reference"],
+                    help="engine of the batched rollouts (fast: ~4x faster batches, gradient "
+                         "compiles in ~1.5 min)")
+    tu.add_argument("--steps", type=_positive_int, default=20, help="gradient updates")
+    tu.add_argument("--lr", type=_positive_float, default=0.05,
+                    help="Adam step on log-gains (with --train: the peak of a cosine decay)")
     tu.add_argument("--steps-horizon", type=_positive_int, default=None,
                     help="control steps per rollout (default: one period of the trajectory)")
-    tu.add_argument("--out", default="out/tune", help="output folder")
+    tu.add_argument("--out", default="out/tune",
+                    help="output folder: tuned.json (the gains, for sweep --gains or "
+                         "Scenario.with_gains), tuned_scenario.json, cost.png; with --train "
+                         "also heldout.md/json and, with --compare cma, tuned_cma.json")
     tu.set_defaults(func=_tune, parser=tu)
     b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)",
                        formatter_class=_HELP)

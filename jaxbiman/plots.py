@@ -11,7 +11,7 @@ import numpy as np
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
-           "TASK_COLOURS"]
+           "TASK_COLOURS", "fig_tuning_cost", "fig_pareto"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -243,4 +243,41 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
             ax.set_title(f"{b} - {a}: {name}", fontsize=9)
             ax.set_xlabel(x, fontsize=8)
             ax.set_ylabel(y, fontsize=8)
+    return fig
+
+
+def fig_tuning_cost(runs: dict, backward_cost: float, equal_budget: float | None = None):
+    """Training cost against budget (forward two-arm steps, a backward step counted as
+    ``backward_cost`` of them) for tuning runs ``{label: TuneResult}``; a dotted line marks
+    ``equal_budget``."""
+    fig, ax = plt.subplots(figsize=(6, 3.8), constrained_layout=True)
+    for label, res in runs.items():
+        ax.plot(res.budget(backward_cost), res.cost, "-o", ms=3, label=label)
+    if equal_budget is not None:
+        ax.axvline(equal_budget, color="k", ls=":", lw=1, label="equal budget")
+    ax.set_xlabel("budget (forward two-arm control steps)")
+    ax.set_ylabel("training cost")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_pareto(rows: list):
+    """Error-effort trade-off of :func:`jaxbiman.tuning_study.pareto` rows: mean RMS ||eps_x||
+    against mean effort, after tuning at each effort weight (labelled), and at the start."""
+    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    done = [r for r in rows if r["tuned"]["mean_rms"] is not None]
+    e = [r["tuned"]["mean_effort"] for r in done]
+    m = [r["tuned"]["mean_rms"] for r in done]
+    ax.plot(e, m, "-o", label="tuned")
+    for r, x, y in zip(done, e, m, strict=True):
+        ax.annotate(f"w={r['effort_weight']:.0e}", (x, y), fontsize=7, xytext=(4, 4),
+                    textcoords="offset points")
+    start = rows[0]["initial"]
+    if start["mean_rms"] is not None:
+        ax.plot([start["mean_effort"]], [start["mean_rms"]], "k*", ms=10, label="paper gains")
+    ax.set_xlabel("mean effort (N$^2$ m$^2$ s)")
+    ax.set_ylabel("mean RMS $\\|\\epsilon_x\\|$")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
     return fig

@@ -9,7 +9,9 @@ in plain Python before anything is traced, and works on batched leaves too.
 from __future__ import annotations
 
 import dataclasses
+import json
 import numbers
+import os
 import warnings
 
 import jax
@@ -112,6 +114,27 @@ class Scenario:
             out = dataclasses.replace(out, n_steps=_steps_for(out))
         return out
 
+    def with_gains(self, gains) -> Scenario:
+        """Copy with the gains ``{dotted path: value}`` set (numbers or nested lists of the
+        field's shape), e.g. the ``"gains"`` of a ``jaxbiman tune`` ``tuned.json``: pass the
+        dict, the whole document, or the file's path. Each value must keep the field's shape;
+        the result is validated."""
+        if isinstance(gains, (str, os.PathLike)):
+            with open(gains) as f:
+                gains = json.load(f)
+        if isinstance(gains, dict) and isinstance(gains.get("gains"), dict):
+            gains = gains["gains"]
+        if not isinstance(gains, dict):
+            raise ValueError(f"Scenario.with_gains wants {{path: value}}, got "
+                             f"{type(gains).__name__}")
+        out = self
+        for path, value in gains.items():
+            old = np.asarray(get_path(self, path))
+            if np.shape(value) != old.shape:
+                raise ValueError(f"Scenario.{path}: a gain of shape {np.shape(value)}, the "
+                                 f"field has shape {old.shape}")
+            out = out.replace(**{path.replace(".", "__"): np.asarray(value, old.dtype)})
+        return validate(out)
 
     def to_dict(self) -> dict:
         """Every field as nested plain Python (lists for arrays, static fields included): JSON

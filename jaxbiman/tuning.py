@@ -21,7 +21,7 @@ from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
 __all__ = ["default_cost", "TuneResult", "tune", "sensitivity", "GAINS", "robust_cost",
-           "batch_cost", "tune_robust", "heldout_table"]
+           "batch_cost", "RobustObjective", "tune_robust", "descend", "heldout_table"]
 
 
 def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float = 1.0):
@@ -56,23 +56,18 @@ def _clip(theta: dict, log_bounds: dict) -> dict:
     return {p: (jnp.clip(v, *log_bounds[p]) if p in log_bounds else v) for p, v in theta.items()}
 
 
-def _checked_paths(who: str, base: Scenario, paths, steps, learning_rate, optimizer) -> list:
-    """The tuned paths as a list, after checking them and the descent's arguments."""
+def _checked_paths(who: str, base: Scenario, paths) -> tuple:
+    """The tuned paths as a tuple, after checking that each names a positive real gain."""
     validate(base)
     if isinstance(paths, str):
         raise ValueError(f"{who}: paths must be a list of dotted paths, got the string "
                          f"{paths!r}; write [{paths!r}]")
-    paths = list(paths)
+    paths = tuple(paths)
     if len(set(paths)) != len(paths):
-        raise ValueError(f"{who}: a path is given twice in {paths}")
+        raise ValueError(f"{who}: a path is given twice in {list(paths)}")
     if not paths:
         raise ValueError(f"{who}: paths is empty; name at least one gain, e.g. "
                          "['controller.margin']")
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"{who}: steps = {steps!r} is out of range: allowed int >= 1")
-    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"{who}: learning_rate = {learning_rate!r} is out of range: allowed "
-                         f"finite > 0")
     for p in paths:
         value = get_path(base, p)
         if not isinstance(value, (jax.Array, np.ndarray, float, int)) or isinstance(value, bool) \
@@ -84,6 +79,14 @@ def _checked_paths(who: str, base: Scenario, paths, steps, learning_rate, optimi
             raise ValueError(f"{who}: {p} must be > 0 to be tuned in log space, got "
                              f"{np.asarray(value)}")
     return paths
+
+
+def _check_descent(who: str, steps, learning_rate, optimizer) -> None:
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"{who}: steps = {steps!r} is out of range: allowed int >= 1")
+    if optimizer is None and not (np.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"{who}: learning_rate = {learning_rate!r} is out of range: allowed "
+                         f"finite > 0")
 
 
 def _with_gains(sc: Scenario, theta: dict) -> Scenario:
@@ -130,13 +133,32 @@ def _descend(who: str, loss, theta: dict, *, steps: int, opt, log_bounds: dict, 
 
 @dataclasses.dataclass
 class TuneResult:
-    """Outcome of :func:`tune`: the tuned scenario and the history of cost and gains."""
+    """Outcome of :func:`tune`, :func:`tune_robust` or :func:`jaxbiman.cmaes.tune_cma`: the
+    tuned scenario, the history of cost and gains, and what it cost to get there."""
 
     scenario: Scenario
-    cost: np.ndarray  # (steps + 1,) cost before each update and after the last
-    params: dict  # path -> (steps + 1, ...) gain values
+    cost: np.ndarray  # (K,) training cost at each recorded point (gradient: before each update
+    #                   and after the last; CMA-ES: the initial gains, then best so far)
+    params: dict  # path -> (K, ...) gain values at those points
     seconds: float  # wall time of the updates, s
-    compile_seconds: float = 0.0  # wall time of compiling the gradient, s
+    compile_seconds: float = 0.0  # wall time of compiling, s
+    forward_steps: np.ndarray | None = None  # (K,) two-arm control steps simulated forward
+    #                                          by each point, cumulative
+    backward_steps: np.ndarray | None = None  # (K,) of those also run backward (gradients)
+    method: str = "adam"
+    trace: dict = dataclasses.field(default_factory=dict)  # method-specific (K,) series
+
+    def budget(self, backward_cost: float) -> np.ndarray:
+        """(K,) cumulative cost in forward-step equivalents: forward + ``backward_cost`` x
+        backward steps, where ``backward_cost`` is the measured time of a backward step over
+        a forward one (the benchmark's gradient "x forward" minus 1)."""
+        back = 0.0 if self.backward_steps is None else self.backward_steps
+        return self.forward_steps + backward_cost * back
+
+    def gains(self) -> dict:
+        """``{path: tuned value as nested lists}``: JSON-able, loadable back with
+        :meth:`Scenario.with_gains <jaxbiman.scenarios.Scenario.with_gains>`."""
+        return {p: np.asarray(get_path(self.scenario, p)).tolist() for p in self.params}
 
 
 def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
@@ -155,7 +177,8 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         bounds: optional ``{path: (low, high)}`` box for some gains (numbers or arrays of the
             gain's shape, 0 < low <= initial gain <= high); each update is projected into it.
     """
-    paths = _checked_paths("tune", base, paths, steps, learning_rate, optimizer)
+    paths = _checked_paths("tune", base, paths)
+    _check_descent("tune", steps, learning_rate, optimizer)
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
     dtype = jnp.result_type(base.q0)  # log-gains in the scenario's precision
@@ -168,7 +191,9 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         steps=steps, opt=optimizer or optax.adam(learning_rate), log_bounds=log_bounds,
         progress=progress,
         compiling=f"compiling the gradient of the cost over {base.n_steps} control steps ...")
-    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds)
+    done = base.n_steps * np.arange(1, steps + 2)
+    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds,
+                      forward_steps=done, backward_steps=done)
 
 
 #: every positive gain of the controller, the paths :func:`sensitivity` differentiates by default.
@@ -263,10 +288,108 @@ def batch_cost(costs, cvar: float | None = None):
     return jnp.mean(jax.lax.top_k(costs, k)[0])
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobustObjective:
+    """The training cost of robust tuning, as a function of the log-gains at ``paths``:
+    :func:`batch_cost` (mean or CVaR) over the training conditions of :func:`robust_cost`.
+
+    Gradient descent (:func:`tune_robust`) and CMA-ES (:func:`jaxbiman.cmaes.tune_cma`)
+    minimise this same object, so their costs, budgets and held-out results compare directly.
+    Calling it on ``{path: log-gain}`` gives the batch cost (jit, grad and vmap compose);
+    :meth:`population` evaluates many gain sets as one batched call.
+    """
+
+    base: Scenario  # the scenario whose gains are tuned; its values are the initial gains
+    paths: tuple  # dotted paths of the tuned gains (each > 0, tuned in log space)
+    train: dict  # path -> (B,) values: the training conditions, one value per condition
+    cvar: float | None = None  # None: mean over the batch; alpha: mean of the worst alpha B
+    effort_weight: float = 1e-6  # weight of the effort rate (1 / (N^2 m^2)) in robust_cost
+    bounds: dict | None = None  # {path: (low, high)} box for some gains, 0 < low <= gain
+    engine: str = "reference"  # simulate.ENGINES: the reference compiles its gradient fast
+    checkpoint: bool = True  # jax.checkpoint on the scan body: memory flat in the horizon
+
+    def __post_init__(self):
+        who = "RobustObjective"
+        paths = _checked_paths(who, self.base, self.paths)
+        train = {k: np.atleast_1d(np.asarray(v, float)) for k, v in dict(self.train).items()}
+        lengths = {k: len(v) for k, v in train.items()}
+        if not train or len(set(lengths.values())) != 1:
+            raise ValueError(f"{who}: train needs >= 1 path with the same number of values "
+                             f"each, got {lengths}")
+        if set(paths) & set(train):
+            raise ValueError(f"{who}: {sorted(set(paths) & set(train))} is both tuned and a "
+                             f"training condition")
+        if self.cvar is not None and not 0.0 < self.cvar <= 1.0:
+            raise ValueError(f"{who}: cvar = {self.cvar!r} is out of range: allowed (0, 1]")
+        if not (np.isfinite(self.effort_weight) and self.effort_weight >= 0):
+            raise ValueError(f"{who}: effort_weight = {self.effort_weight!r} is out of range: "
+                             f"allowed finite >= 0")
+        from .sweep import batched_scenario
+
+        batched, in_axes = batched_scenario(self.base, train)
+        validate(batched, batched=True)
+        dtype = jnp.result_type(self.base.q0)
+        object.__setattr__(self, "paths", paths)
+        object.__setattr__(self, "train", train)
+        object.__setattr__(self, "_batched", (batched, in_axes))
+        object.__setattr__(self, "log_bounds",
+                           _log_bounds(self.bounds, self.base, paths, dtype, who))
+
+    @property
+    def conditions(self) -> int:
+        """B, the number of training conditions."""
+        return len(next(iter(self.train.values())))
+
+    @property
+    def steps_per_evaluation(self) -> int:
+        """Two-arm control steps simulated by one evaluation of the cost: B x n_steps."""
+        return self.conditions * self.base.n_steps
+
+    def theta0(self) -> dict:
+        """The initial log-gains ``{path: log(value in base)}``."""
+        dtype = jnp.result_type(self.base.q0)
+        return {p: jnp.log(jnp.asarray(get_path(self.base, p), dtype)) for p in self.paths}
+
+    def clip(self, theta: dict) -> dict:
+        """``theta`` projected into the bounds (log space); leaves may carry batch axes."""
+        return _clip(theta, self.log_bounds)
+
+    def scenario(self, theta: dict) -> Scenario:
+        """The base scenario with the gains exp(theta)."""
+        return _with_gains(self.base, theta)
+
+    def _rollout_cost(self, sc: Scenario):
+        s = evaluate(sc, engine=self.engine, checkpoint=self.checkpoint)
+        return robust_cost(s, sc, effort_weight=self.effort_weight)
+
+    def __call__(self, theta: dict):
+        """The batch cost at the log-gains ``theta`` (a scalar)."""
+        batched, in_axes = self._batched
+        costs = jax.vmap(self._rollout_cost, in_axes=(in_axes,))(_with_gains(batched, theta))
+        return batch_cost(costs, self.cvar)
+
+    def population(self, thetas: dict):
+        """(P,) batch costs of P gain sets ``{path: (P, ...) log-gains}``, as one vmapped call
+        over the P x B rollouts."""
+        batched, in_axes = self._batched
+        n_pop = next(iter(thetas.values())).shape[0]
+        b = self.conditions
+        is_none = lambda a: a is None  # noqa: E731
+        sc = jax.tree_util.tree_map(  # condition k of member m at row m B + k
+            lambda x, a: x if a is None else jnp.tile(x, (n_pop,) + (1,) * (x.ndim - 1)),
+            batched, in_axes, is_leaf=is_none)
+        axes = in_axes
+        for p, v in thetas.items():
+            sc = set_path(sc, p, jnp.exp(jnp.repeat(v, b, axis=0)))
+            axes = set_path(axes, p, 0)
+        costs = jax.vmap(self._rollout_cost, in_axes=(axes,))(sc).reshape(n_pop, b)
+        return jax.vmap(lambda c: batch_cost(c, self.cvar))(costs)
+
+
 def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
                 learning_rate: float = 0.05, cvar: float | None = None,
                 effort_weight: float = 1e-6, optimizer=None, progress=None,
-                bounds: dict | None = None) -> TuneResult:
+                bounds: dict | None = None, engine: str = "reference") -> TuneResult:
     """Tune the gains at ``paths`` over a batch of conditions by gradient descent.
 
     Args:
@@ -274,42 +397,41 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         paths: dotted paths of the gains, tuned in log space.
         train: the training conditions, ``{path: (B,) values}`` (e.g. from
             :func:`jaxbiman.sweep.sample`), one value per condition.
-        steps, learning_rate, optimizer, progress: as for :func:`tune`.
+        steps, progress: as for :func:`tune`.
+        learning_rate: peak step of the default optimiser: gradient clipping to norm 1, then
+            Adam with a cosine decay to a tenth of it over ``steps``.
+        optimizer: an ``optax.GradientTransformation`` to use instead.
         cvar: None (mean over the batch) or alpha for the mean of the worst alpha-fraction.
         effort_weight: weight of the effort rate in :func:`robust_cost`.
         bounds: optional box for some gains, as for :func:`tune`.
+        engine: simulate engine of the rollouts (same numbers; the fast one runs a batch about
+            4x faster but compiles its gradient in about 1.5 min instead of 13 s).
 
-    The batch runs under ``vmap`` inside one ``value_and_grad`` on the reference engine with
-    ``jax.checkpoint`` on the scan body, so memory stays bounded on long horizons.
+    The batch runs under ``vmap`` inside one ``value_and_grad`` with ``jax.checkpoint`` on the
+    scan body, so memory stays bounded on long horizons (:class:`RobustObjective`).
     ``TuneResult.cost`` is the batch cost before each update and after the last.
     """
-    from .sweep import batched_scenario
+    _check_descent("tune_robust", steps, learning_rate, optimizer)
+    objective = RobustObjective(base, paths, train, cvar=cvar, effort_weight=effort_weight,
+                                bounds=bounds, engine=engine)
+    return descend(objective, steps=steps, learning_rate=learning_rate, optimizer=optimizer,
+                   progress=progress)
 
-    paths = _checked_paths("tune_robust", base, paths, steps, learning_rate, optimizer)
-    lengths = {k: len(np.atleast_1d(v)) for k, v in train.items()}
-    if not train or len(set(lengths.values())) != 1:
-        raise ValueError(f"tune_robust: train needs >= 1 path with the same number of values "
-                         f"each, got {lengths}")
-    batched, in_axes = batched_scenario(base, {k: np.atleast_1d(v) for k, v in train.items()})
-    validate(batched, batched=True)
-    dtype = jnp.result_type(base.q0)
-    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
-    log_bounds = _log_bounds(bounds, base, paths, dtype, "tune_robust")
 
-    def per_condition(sc):
-        s = evaluate(sc, engine="reference", checkpoint=True)
-        return robust_cost(s, sc, effort_weight=effort_weight)
-
-    def loss(th):
-        costs = jax.vmap(per_condition, in_axes=(in_axes,))(_with_gains(batched, th))
-        return batch_cost(costs, cvar)
-
+def descend(objective: RobustObjective, *, steps: int = 20, learning_rate: float = 0.05,
+            optimizer=None, progress=None) -> TuneResult:
+    """Gradient descent on a :class:`RobustObjective` (what :func:`tune_robust` runs)."""
+    _check_descent("descend", steps, learning_rate, optimizer)
+    schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
+    opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(schedule))
     theta, costs, history, seconds, compile_seconds = _descend(
-        "tune_robust", loss, theta, steps=steps, log_bounds=log_bounds, progress=progress,
-        opt=optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate)),
-        compiling=f"compiling the batched gradient ({next(iter(lengths.values()))} conditions "
-                  f"x {base.n_steps} steps) ...", label="batch cost")
-    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds)
+        "tune_robust", objective, objective.theta0(), steps=steps,
+        log_bounds=objective.log_bounds, progress=progress, opt=opt,
+        compiling=f"compiling the batched gradient ({objective.conditions} conditions x "
+                  f"{objective.base.n_steps} steps) ...", label="batch cost")
+    done = objective.steps_per_evaluation * np.arange(1, steps + 2)
+    return TuneResult(objective.scenario(theta), costs, history, seconds, compile_seconds,
+                      forward_steps=done, backward_steps=done)
 
 
 def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "reference") -> dict:
