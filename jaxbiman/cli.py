@@ -75,7 +75,7 @@ def _reproduce(args) -> int:
 def _bench(args) -> int:
     from . import bench
 
-    results = bench.run_bench(quick=args.quick, json_path=args.json,
+    results = bench.run_bench(quick=args.quick, json_path=args.json, sections=args.section,
                               progress=lambda m: print(m, file=sys.stderr, flush=True))
     print(bench.format_table(results))
     return 0
@@ -426,6 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats")
     b.add_argument("--json", default=None, metavar="FILE",
                    help="also write results as JSON (default: no file)")
+    b.add_argument("--section", action="append", default=None, choices=[
+        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust"],
+        help="run only this section (repeatable; default: all)")
     b.set_defaults(func=_bench, parser=b)
     return p
 

@@ -11,7 +11,7 @@ import numpy as np
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
-           "TASK_COLOURS", "fig_tuning_cost", "fig_pareto"]
+           "TASK_COLOURS", "fig_tuning_cost", "fig_pareto", "fig_gain_changes"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -280,4 +280,28 @@ def fig_pareto(rows: list):
     ax.set_ylabel("mean RMS $\\|\\epsilon_x\\|$")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_gain_changes(initial: dict, tuned: dict):
+    """Tuned gains relative to the initial ones, log10(tuned / initial) per entry, one bar
+    group per method: ``initial`` is ``{path: values}``, ``tuned`` ``{label: {path: values}}``
+    (e.g. :meth:`TuneResult.gains <jaxbiman.tuning.TuneResult.gains>`)."""
+    names, ref = [], []
+    for p, v in initial.items():
+        v = np.ravel(np.asarray(v, float))
+        short = p.replace("controller.", "")
+        names += [short] if v.size == 1 else [f"{short}[{i}]" for i in range(v.size)]
+        ref.append(v)
+    ref = np.concatenate(ref)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.32 * ref.size), 3.8), constrained_layout=True)
+    width = 0.8 / max(len(tuned), 1)
+    for k, (label, gains) in enumerate(tuned.items()):
+        values = np.concatenate([np.ravel(np.asarray(gains[p], float)) for p in initial])
+        ax.bar(np.arange(ref.size) + (k - (len(tuned) - 1) / 2) * width,
+               np.log10(values / ref), width, label=label)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xticks(np.arange(ref.size), names, rotation=70, fontsize=7)
+    ax.set_ylabel("log10(tuned / initial)")
+    ax.legend(fontsize=8)
     return fig

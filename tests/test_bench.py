@@ -66,3 +66,16 @@ def test_pinocchio_row_says_how_to_install(monkeypatch):
     )
     assert bench.PIN_MISSING in table
     assert "jaxbiman (lax.scan" in table
+
+
+def test_robust_update_section_reports_checkpoint_memory():
+    """Section 6 on a tiny size: the table has its three rows, and XLA's memory plan of the
+    update is smaller with jax.checkpoint than without (the reason it is the default)."""
+    cfg = dataclasses.replace(bench.QUICK, grad_steps=40, grad_batch=2, repeats=1)
+    r = bench.sections.bench_robust_update(cfg, progress=lambda msg: None)
+    assert r["n_gains"] == 19 and r["ratio_to_forward"] > 1.0
+    plain, cut = r["update_no_checkpoint"]["memory"], r["update"]["memory"]
+    if plain is not None:
+        assert cut["temp_size_in_bytes"] < plain["temp_size_in_bytes"]
+    text = bench.format_table({"robust": r})
+    assert "plain reverse mode (compiled only)" in text and "not run" in text

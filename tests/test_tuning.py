@@ -114,7 +114,7 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
                                       np.asarray(get_path(saved, p)))
     assert float(loaded.controller.kappa) != 20.0  # tuned, not the paper's
     table = json.loads((out / "heldout.json").read_text())["push.amplitude=100:150,n=2,seed=1"]
-    assert set(table) == {"paper gains", "gradient (Adam)", "CMA-ES"}
+    assert set(table) == {"paper gains", "gradient (Adam)", "CMA-ES at the equal budget"}
     assert printed["equal_budget"]["cma_cost"] is not None
     for name in ("cost.png", "heldout.md", "tuned_cma.json"):
         assert (out / name).stat().st_size > 0

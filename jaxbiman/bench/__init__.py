@@ -11,6 +11,9 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
    with ``jax.checkpoint`` around the scan body;
 4. the dynamics alone (mass matrix, inverse and forward dynamics, the fused ``arm_terms``):
    one jitted call, per call inside a jitted scan, per element of a ``vmap`` over 4096 q;
+6. (listed after 5) one robust tuning update, ``value_and_grad`` of the RobustObjective over
+   a batch of 64 push conditions on the paper horizon: time against one batched forward,
+   compile time, XLA memory with and without ``jax.checkpoint``;
 5. Pinocchio side by side: one PUMA 560 under computed-torque control, semi-implicit Euler at
    1 ms for 4800 steps, as a Python loop over Pinocchio and as a jitted ``lax.scan`` over
    jaxbiman; the Pinocchio model is built from the same DH rows and checked first.
@@ -40,6 +43,7 @@ from .sections import (
     bench_dynamics,
     bench_grad,
     bench_pinocchio,
+    bench_robust_update,
     bench_rollout,
 )
 from .tables import format_table
@@ -63,20 +67,27 @@ __all__ = [
 
 
 SECTIONS = (
-    ("rollout", "1/5 one paper rollout (hybrid_external, two arms)"),
-    ("batch", "2/5 batched throughput (vmap over vibration amplitude)"),
-    ("gradient", "3/5 gradient through the rollout"),
-    ("dynamics", "4/5 dynamics per call"),
-    ("pinocchio", "5/5 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+    ("rollout", "1/6 one paper rollout (hybrid_external, two arms)"),
+    ("batch", "2/6 batched throughput (vmap over vibration amplitude)"),
+    ("gradient", "3/6 gradient through the rollout"),
+    ("dynamics", "4/6 dynamics per call"),
+    ("pinocchio", "5/6 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+    ("robust", "6/6 one robust tuning update (batched value_and_grad)"),
 )
 
 
-def run_bench(quick: bool = False, json_path: str | None = None, progress=print) -> dict:
-    """Run every section and return the results (also written to ``json_path`` if given).
+def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
+              sections=None) -> dict:
+    """Run the sections (all, or those named in ``sections``: rollout, batch, gradient,
+    dynamics, pinocchio, robust) and return the results (also written to ``json_path``).
 
     ``quick`` uses fewer repeats, smaller batches and shorter horizons for the batch and
     gradient sections; ``progress(msg)`` is called before each section.
     """
+    names = [k for k, _ in SECTIONS]
+    unknown = sorted(set(sections or ()) - set(names))
+    if unknown:
+        raise ValueError(f"bench: unknown section(s) {unknown}; allowed {names}")
     cfg = QUICK if quick else FULL
     results = {"mode": "quick" if quick else "full", "environment": environment(),
                "config": dataclasses.asdict(cfg)}
@@ -86,9 +97,12 @@ def run_bench(quick: bool = False, json_path: str | None = None, progress=print)
         "gradient": lambda: bench_grad(cfg, progress),
         "dynamics": lambda: bench_dynamics(cfg, progress),
         "pinocchio": lambda: bench_pinocchio(cfg, progress),
+        "robust": lambda: bench_robust_update(cfg, progress),
     }
     t0 = time.perf_counter()
     for key, title in SECTIONS:
+        if sections and key not in sections:
+            continue
         progress(title)
         results[key] = runners[key]()
     results["total_s"] = time.perf_counter() - t0

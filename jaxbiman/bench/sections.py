@@ -17,6 +17,7 @@ from .. import robot, simulate, sweep
 from ..puma560 import puma560
 from ..scenarios import paper_scenario, validate
 from ..trees import cast_floating
+from ..tuning import RobustObjective
 from .computed_torque import ct_reference, ct_scan_jit
 from .config import CT_DISPLACEMENT, CT_DT, CT_GAINS, PIN_MISSING, Config
 from .pin_adapter import (
@@ -28,7 +29,8 @@ from .pin_adapter import (
 from .timing import block, compile_timed, memory, timeit
 
 __all__ = ["paper", "bench_rollout", "batch_rows", "batch_subprocess", "bench_batch",
-           "bench_grad", "bench_batched_grad", "bench_dynamics", "bench_pinocchio"]
+           "bench_grad", "bench_batched_grad", "bench_dynamics", "bench_pinocchio",
+           "bench_robust_update"]
 
 def paper(n_steps: int | None = None):
     sc = paper_scenario("hybrid_external")
@@ -197,6 +199,45 @@ def bench_batched_grad(cfg: Config, progress) -> list:
     rows[1]["max_rel_diff_to_reference"] = float(np.max(np.abs(g_fast - g_ref))
                                                  / max(np.max(np.abs(g_ref)), 1e-300))
     return rows
+
+
+# --------------------------------------------------------------------------- 6. robust update
+
+#: the gains of sweeps/tune_robust.py: kappa, L (6), task Q_F and Q_Kx (6 each).
+ROBUST_PATHS = ("controller.kappa", "controller.margin", "controller.task.q_force",
+                "controller.task.q_stiffness")
+
+
+def bench_robust_update(cfg: Config, progress) -> dict:
+    """One robust tuning update as ``tune_robust`` compiles it: ``value_and_grad`` of the
+    :class:`~jaxbiman.tuning.RobustObjective` (19 log-gains, a batch of ``cfg.grad_batch``
+    push conditions, the paper horizon, reference engine), against one batched forward;
+    compile, run and XLA memory with ``jax.checkpoint`` on the scan body, and the compiled
+    memory plan without it (compiled, not run: plain reverse mode stores every step of every
+    rollout)."""
+    sc = paper(cfg.grad_steps)
+    train = sweep.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)},
+                         cfg.grad_batch, seed=0)
+    out = {"batch": cfg.grad_batch, "control_steps": sc.n_steps, "gains": list(ROBUST_PATHS)}
+    for checkpoint in (True, False):
+        objective = RobustObjective(sc, ROBUST_PATHS, train, checkpoint=checkpoint)
+        theta = objective.theta0()
+        passes = (("forward", objective), ("update", jax.value_and_grad(objective)))
+        for name, fn in passes:
+            if name == "forward" and not checkpoint:
+                continue  # checkpointing changes nothing in a forward pass
+            key = name if checkpoint else "update_no_checkpoint"
+            progress(f"  robust {key}: {cfg.grad_batch} x {sc.n_steps}")
+            compiled, compile_s = compile_timed(jax.jit(fn), theta)
+            row = {"compile_s": compile_s, "memory": memory(compiled)}
+            if checkpoint:
+                row.update(timeit(compiled, theta, repeats=min(cfg.repeats, 2),
+                                  budget_s=cfg.budget_s))
+            out[key] = row
+    out["ratio_to_forward"] = out["update"]["median_s"] / out["forward"]["median_s"]
+    out["n_gains"] = int(sum(np.size(v) for v in RobustObjective(
+        sc, ROBUST_PATHS, train).theta0().values()))
+    return out
 
 
 # --------------------------------------------------------------------------- 4. dynamics

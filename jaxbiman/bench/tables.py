@@ -145,5 +145,21 @@ def format_table(results: dict) -> str:
                 f"hot-path C qd {c['velocity_product']:.1e} and C v {c['coriolis_times']:.1e}; "
                 f"Pinocchio's computeCoriolisMatrix vs jaxbiman's Christoffel C "
                 f"{c['coriolis']:.1e}.")
+    r = results.get("robust")
+    if r:
+        out += ["", f"### 6. One robust tuning update: value_and_grad of the RobustObjective, "
+                f"{r['n_gains']} log-gains, batch {r['batch']} x {r['control_steps']} steps "
+                "(reference engine)", ""]
+        rows = []
+        for key, label in (("forward", "batched forward (cost only)"),
+                           ("update", "update, jax.checkpoint per step"),
+                           ("update_no_checkpoint", "update, plain reverse mode (compiled only)")):
+            x = r[key]
+            ran = "median_s" in x
+            ratio = "1" if key == "forward" else (f"{r['ratio_to_forward']:.2f}" if ran else "-")
+            rows.append([label, _s(x["compile_s"]), _s(x["median_s"]) if ran else "not run",
+                         ratio, _mib(x["memory"]), _mib(x["memory"], "peak_estimate_bytes")])
+        out.append(table(["pass", "compile", "run", "x forward", "XLA temp memory",
+                           "temp+args+out"], rows))
     out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
     return "\n".join(out)
