@@ -77,5 +77,5 @@ def test_robust_update_section_reports_checkpoint_memory():
     plain, cut = r["update_no_checkpoint"]["memory"], r["update"]["memory"]
     if plain is not None:
         assert cut["temp_size_in_bytes"] < plain["temp_size_in_bytes"]
-    text = bench.format_table({"robust": r})
+    text = bench.format_table({"mode": "quick", "environment": bench.environment(), "robust": r})
     assert "plain reverse mode (compiled only)" in text and "not run" in text
