@@ -44,6 +44,10 @@ def main(argv=None):
     p.add_argument("--cma-budget", type=float, default=4.0,
                    help="CMA-ES runs this multiple of the gradient's budget (its cost at the "
                         "equal budget is read off the same run)")
+    p.add_argument("--engine", default="reference", choices=["reference", "fast"],
+                   help="engine of the gradient's rollouts (fast: ~4x faster updates, ~1.5 min "
+                        "to compile; CMA-ES always uses the fast one)")
+    p.add_argument("--no-pareto", action="store_true", help="skip the Pareto curve")
     a = p.parse_args(argv)
     a.out = a.out or f"out/sweeps/tune_robust{'-quick' if a.quick else ''}"
     n, steps = (4, 3) if a.quick else (16, 30)
@@ -54,17 +58,20 @@ def main(argv=None):
     train = jb.sample(PAPER_BOX, n, seed=0)
     heldout = {"paper range (seed 1)": jb.sample(PAPER_BOX, n, seed=1),
                "harder (push 100-150 N, vibration 10-15 N)": jb.sample(HARDER_BOX, n, seed=2)}
-    objective = jb.RobustObjective(base, PATHS, train, bounds=bounds)
+    objective = jb.RobustObjective(base, PATHS, train, bounds=bounds, engine=a.engine)
     show = progress.printer()
     study = tuning_study.compare(objective, heldout, steps=steps, learning_rate=a.lr,
                                  cma_budget_factor=a.cma_budget,
                                  population=16, sigma=0.3, cma_engine="fast", progress=show)
-    show(f"Pareto: tuning at effort weights {PARETO_WEIGHTS} on {n // 2} training conditions")
-    half = jb.RobustObjective(base, PATHS, {k: v[: n // 2] for k, v in train.items()},
-                              bounds=bounds)
-    rows = tuning_study.pareto(half, PARETO_WEIGHTS, steps=max(steps // 2, 1), learning_rate=a.lr,
-                               progress=show,
-                               conditions=heldout["paper range (seed 1)"])
+    rows = None
+    if not a.no_pareto:
+        show(f"Pareto: tuning at effort weights {PARETO_WEIGHTS} on {n // 2} training "
+             f"conditions")
+        half = jb.RobustObjective(base, PATHS, {k: v[: n // 2] for k, v in train.items()},
+                                  bounds=bounds)
+        rows = tuning_study.pareto(half, PARETO_WEIGHTS, steps=max(steps // 2, 1),
+                                   learning_rate=a.lr, progress=show,
+                                   conditions=heldout["paper range (seed 1)"])
     show.close()
     written = tuning_study.write_study(a.out, study, pareto_rows=rows)
     summary = tuning_study.format_summary(study, rows)
