@@ -409,8 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--effort-weight", type=float, default=1e-6,
                     help="weight of the effort rate in the robust cost")
     tu.add_argument("--engine", default="reference", choices=["fast", "reference"],
-                    help="engine of the batched rollouts (fast: ~4x faster batches, gradient "
-                         "compiles in ~1.5 min)")
+                    help="engine of the batched rollouts (fast: 4x faster updates at 64 "
+                         "conditions, 1.4x at 16; its gradient compiles in ~1.5 min)")
     tu.add_argument("--steps", type=_positive_int, default=20, help="gradient updates")
     tu.add_argument("--lr", type=_positive_float, default=0.05,
                     help="Adam step on log-gains (with --train: the peak of a cosine decay)")

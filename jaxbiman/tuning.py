@@ -404,8 +404,9 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         cvar: None (mean over the batch) or alpha for the mean of the worst alpha-fraction.
         effort_weight: weight of the effort rate in :func:`robust_cost`.
         bounds: optional box for some gains, as for :func:`tune`.
-        engine: simulate engine of the rollouts (same numbers; the fast one runs a batch about
-            4x faster but compiles its gradient in about 1.5 min instead of 13 s).
+        engine: simulate engine of the rollouts (same numbers; the fast one runs an update 4x
+            faster at 64 conditions, 1.4x at 16, but compiles its gradient in about 1.5 min
+            instead of 13 s).
 
     The batch runs under ``vmap`` inside one ``value_and_grad`` with ``jax.checkpoint`` on the
     scan body, so memory stays bounded on long horizons (:class:`RobustObjective`).

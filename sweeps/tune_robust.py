@@ -45,8 +45,9 @@ def main(argv=None):
                    help="CMA-ES runs this multiple of the gradient's budget (its cost at the "
                         "equal budget is read off the same run)")
     p.add_argument("--engine", default="reference", choices=["reference", "fast"],
-                   help="engine of the gradient's rollouts (fast: ~4x faster updates, ~1.5 min "
-                        "to compile; CMA-ES always uses the fast one)")
+                   help="engine of the gradient's rollouts (fast: 1.4x faster updates at 16 "
+                        "conditions, 4x at 64, ~1.5 min to compile; CMA-ES always uses the "
+                        "fast one)")
     p.add_argument("--no-pareto", action="store_true", help="skip the Pareto curve")
     a = p.parse_args(argv)
     a.out = a.out or f"out/sweeps/tune_robust{'-quick' if a.quick else ''}"
