@@ -213,15 +213,11 @@ def _parse_conditions(text: str):
                 raise ValueError("each part is KEY=VALUE")
             if key == "n":
                 n = int(value)
-                if n < 1:
-                    raise ValueError(f"n must be >= 1, got {n}")
             elif key == "seed":
                 seed = int(value)
             else:
-                low, high = (float(v) for v in value.split(":"))
-                if not (np.isfinite(low) and np.isfinite(high) and low <= high):
-                    raise ValueError(f"{key} wants LOW:HIGH, finite with LOW <= HIGH")
-                ranges[key] = (low, high)
+                low, high = value.split(":")
+                ranges[key] = (float(low), float(high))
         except ValueError as err:
             raise argparse.ArgumentTypeError(
                 f"{text!r}: {err} (SPEC is PATH=LOW:HIGH,...,n=N,seed=S or a .json file)"
@@ -230,7 +226,10 @@ def _parse_conditions(text: str):
         raise argparse.ArgumentTypeError(f"{text!r}: name at least one PATH=LOW:HIGH")
     from .sweep import sample
 
-    return sample(ranges, n, seed=seed), text
+    try:  # sample checks n >= 1 and finite LOW <= HIGH
+        return sample(ranges, n, seed=seed), text
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
 
 
 def _tune(args) -> int:
@@ -272,17 +271,14 @@ def _tune_robust(args, base) -> int:
 
     from . import progress
     from .tuning import RobustObjective
-    from .tuning_study import check_disjoint, compare, write_study
+    from .tuning_study import compare, write_study
 
     train, train_spec = args.train
     objective = RobustObjective(base, args.param, train, cvar=args.cvar,
                                 effort_weight=args.effort_weight, engine=args.engine)
-    heldout = {}
-    for conditions, spec in args.heldout or []:
-        check_disjoint(base, train, conditions)
-        heldout[spec] = conditions
-    show = progress.printer()
-    study = compare(objective, heldout or {}, steps=args.steps, learning_rate=args.lr,
+    heldout = {spec: conditions for conditions, spec in args.heldout or []}
+    show = progress.printer()  # compare checks each held-out set against train first
+    study = compare(objective, heldout, steps=args.steps, learning_rate=args.lr,
                     cma=args.compare == "cma", cma_budget_factor=args.cma_budget,
                     population=args.population, sigma=args.sigma, seed=args.seed,
                     progress=show)

@@ -89,6 +89,13 @@ def _check_descent(who: str, steps, learning_rate, optimizer) -> None:
                          f"finite > 0")
 
 
+def _log_gains(sc: Scenario, paths) -> dict:
+    """``{path: log(gain)}`` at ``paths``, in the scenario's precision (the inverse of
+    :func:`_with_gains`)."""
+    dtype = jnp.result_type(sc.q0)
+    return {p: jnp.log(jnp.asarray(get_path(sc, p), dtype)) for p in paths}
+
+
 def _with_gains(sc: Scenario, theta: dict) -> Scenario:
     """``sc`` with the gains exp(theta[path]) at each path."""
     for p, v in theta.items():
@@ -181,9 +188,8 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     _check_descent("tune", steps, learning_rate, optimizer)
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
-    dtype = jnp.result_type(base.q0)  # log-gains in the scenario's precision
-    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
-    log_bounds = _log_bounds(bounds, base, paths, dtype, "tune")
+    theta = _log_gains(base, paths)
+    log_bounds = _log_bounds(bounds, base, paths, jnp.result_type(base.q0), "tune")
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
     # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
     theta, costs, history, seconds, compile_seconds = _descend(
@@ -227,7 +233,7 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
             raise ValueError(f"sensitivity: {p} must be > 0 (derivatives are in log space), got "
                              f"{np.asarray(get_path(base, p))}")
     dtype = jnp.result_type(base.q0)
-    theta = {p: jnp.log(jnp.asarray(get_path(base, p), dtype)) for p in paths}
+    theta = _log_gains(base, paths)
 
     def outputs(th):
         return _outputs(evaluate(_with_gains(base, th), engine="reference"))
@@ -347,8 +353,7 @@ class RobustObjective:
 
     def theta0(self) -> dict:
         """The initial log-gains ``{path: log(value in base)}``."""
-        dtype = jnp.result_type(self.base.q0)
-        return {p: jnp.log(jnp.asarray(get_path(self.base, p), dtype)) for p in self.paths}
+        return _log_gains(self.base, self.paths)
 
     def clip(self, theta: dict) -> dict:
         """``theta`` projected into the bounds (log space); leaves may carry batch axes."""
