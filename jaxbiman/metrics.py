@@ -17,8 +17,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "init", "update", "finalize", "summarise",
-           "safe_sqrt", "to_json"]
+__all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "ORIENTATION_WEIGHT", "init", "update",
+           "finalize", "summarise", "safe_sqrt", "to_json"]
+
+#: m/rad: how much a radian of hand orientation error counts against a metre of position error
+#: in ``Summary.rms_pose_error_m`` (1 mrad weighs as 0.1 mm). A fixed constant, so that no gain
+#: of the controller can change what the tracking error means (unlike ``eps_x``, whose kappa is
+#: a gain).
+ORIENTATION_WEIGHT = 0.1
 
 
 class Accumulator(NamedTuple):
@@ -30,6 +36,7 @@ class Accumulator(NamedTuple):
     max_eps: jax.Array  # (2,)
     sum_pos2: jax.Array  # (2,) sum ||x - x*||^2
     max_pos: jax.Array  # (2,)
+    sum_rot2: jax.Array  # (2,) sum ||rotation error||^2
     peak_k: jax.Array  # (2, 6) max |diag K_x|
     sum_k: jax.Array  # (2, 6) sum |diag K_x|
     peak_d: jax.Array  # (2, 6)
@@ -55,10 +62,17 @@ class Summary:
         completed: () bool, no failure over the horizon.
         failure: () int32 code: 0 none, 1 dropped, 2 unstable.
         failure_time_s: () s at the end of the failing control step; nan if none.
-        rms_tracking_error: (2,) RMS over time of ||eps_x||.
+        rms_tracking_error: (2,) RMS over time of ||eps_x|| (eps_x = de_x/dt + kappa e_x, the
+            paper's sliding variable; its scale depends on the gain kappa).
         max_tracking_error: (2,) max over time of ||eps_x||.
         rms_position_error_m: (2,) RMS of ||x - x*||, m.
         max_position_error_m: (2,) max of ||x - x*||, m.
+        rms_orientation_error_rad: (2,) RMS of the rotation error's norm (the last three
+            entries of e_x, eq. (19)), rad.
+        rms_pose_error_m: (2,) RMS of ||[x - x*; w e_R]|| with w = :data:`ORIENTATION_WEIGHT`,
+            m: the tracking error that tuning minimises and reports. Unlike
+            ``rms_tracking_error`` (eps_x = de_x/dt + kappa e_x, eq. (19), whose kappa is a
+            tunable gain), no gain changes its definition.
         peak_stiffness_diag, mean_abs_stiffness_diag: (2, 6) max and mean of |diag K_x|.
         peak_damping_diag, mean_abs_damping_diag: (2, 6) same for D_x.
         peak_force, mean_abs_force: (2, 6) same for F_x.
@@ -79,6 +93,8 @@ class Summary:
     max_tracking_error: jax.Array
     rms_position_error_m: jax.Array
     max_position_error_m: jax.Array
+    rms_orientation_error_rad: jax.Array
+    rms_pose_error_m: jax.Array
     peak_stiffness_diag: jax.Array
     mean_abs_stiffness_diag: jax.Array
     peak_damping_diag: jax.Array
@@ -112,7 +128,7 @@ def init(n: int, dtype=float) -> Accumulator:
     """Empty accumulator for arms with n joints."""
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
     zero = jnp.zeros((), dtype)
-    return Accumulator(zero, zero, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
+    return Accumulator(zero, zero, z2, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
                        zero, zero, jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype))
 
 
@@ -122,6 +138,7 @@ def update(acc: Accumulator, row) -> Accumulator:
     w = live.astype(acc.sum_eps2.dtype)
     eps2 = jnp.sum(row.eps_x**2, axis=-1)
     pos2 = jnp.sum(row.e_x[:, :3] ** 2, axis=-1)
+    rot2 = jnp.sum(row.e_x[:, 3:] ** 2, axis=-1)
     eps, pos = safe_sqrt(eps2), safe_sqrt(pos2)  # finite gradients at zero error
     k, d, f = jnp.abs(row.stiffness_diag), jnp.abs(row.damping_diag), jnp.abs(row.force)
     keep_max = lambda old, new: jnp.where(live, jnp.maximum(old, new), old)
@@ -134,6 +151,7 @@ def update(acc: Accumulator, row) -> Accumulator:
         max_eps=keep_max(acc.max_eps, eps),
         sum_pos2=acc.sum_pos2 + w * pos2,
         max_pos=keep_max(acc.max_pos, pos),
+        sum_rot2=acc.sum_rot2 + w * rot2,
         peak_k=keep_max(acc.peak_k, k),
         sum_k=acc.sum_k + w * k,
         peak_d=keep_max(acc.peak_d, d),
@@ -162,6 +180,8 @@ def finalize(acc: Accumulator) -> Summary:
         max_tracking_error=acc.max_eps,
         rms_position_error_m=safe_sqrt(acc.sum_pos2 / n),
         max_position_error_m=acc.max_pos,
+        rms_orientation_error_rad=safe_sqrt(acc.sum_rot2 / n),
+        rms_pose_error_m=safe_sqrt((acc.sum_pos2 + ORIENTATION_WEIGHT**2 * acc.sum_rot2) / n),
         peak_stiffness_diag=acc.peak_k,
         mean_abs_stiffness_diag=acc.sum_k / n,
         peak_damping_diag=acc.peak_d,

@@ -558,6 +558,7 @@ def metrics_update(acc, row: Row):
     w = live.astype(jnp.result_type(row.dt))
     eps2 = tuple(dot(e, e) for e in row.eps_x)
     pos2 = tuple(dot(e[:3], e[:3]) for e in row.e_x)
+    rot2 = tuple(dot(e[3:], e[3:]) for e in row.e_x)
     eps, pos = (tuple(metrics.safe_sqrt(x) for x in t) for t in (eps2, pos2))
     absd = lambda t: tuple(tuple(jnp.abs(x) for x in arm) for arm in t)
     k, d, f = absd(row.stiffness_diag), absd(row.damping_diag), absd(row.force)
@@ -583,6 +584,7 @@ def metrics_update(acc, row: Row):
         max_eps=keep_max(acc.max_eps, eps),
         sum_pos2=acc_sum(acc.sum_pos2, pos2),
         max_pos=keep_max(acc.max_pos, pos),
+        sum_rot2=acc_sum(acc.sum_rot2, rot2),
         peak_k=keep_max(acc.peak_k, k),
         sum_k=acc_sum(acc.sum_k, k),
         peak_d=keep_max(acc.peak_d, d),
