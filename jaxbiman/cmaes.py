@@ -2,7 +2,8 @@
 from evosax) on the same :class:`~jaxbiman.tuning.RobustObjective` as gradient descent.
 
 Each generation's population is evaluated as one batched call (P gain sets x B training
-conditions, vmapped), with ask, evaluate and tell compiled together. The search runs on the
+conditions, vmapped; several independent runs batch together), with ask, evaluate and tell
+compiled together. The search runs on the
 log-gains relative to the initial ones, so ``sigma`` is a relative spread (0.3: about +-35 %).
 evosax is an optional dependency: ``pip install 'jaxbiman[baselines]'``.
 """
@@ -16,9 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from .scenarios import get_path
 from .tuning import RobustObjective, TuneResult
 
-__all__ = ["tune_cma", "generations_for_budget"]
+__all__ = ["tune_cma", "tune_cma_runs", "generations_for_budget", "default_population"]
 
 
 def _evosax():
@@ -37,89 +39,163 @@ def generations_for_budget(objective: RobustObjective, budget: float, population
     return max(1, int((budget - objective.steps_per_evaluation) // per_generation))
 
 
-def tune_cma(objective: RobustObjective, *, generations: int = 20, population: int = 16,
-             sigma: float = 0.3, seed: int = 0, progress=None) -> TuneResult:
-    """Minimise ``objective`` with CMA-ES over the log-gains.
+def default_population(dimensions: int) -> int:
+    """Hansen's default population, 4 + floor(3 ln D) (12 for 19 log-gains)."""
+    return 4 + int(np.floor(3 * np.log(dimensions)))
+
+
+def _flat_bounds(objective: RobustObjective, flat0, unravel):
+    """(low, high) of the log-gains as flat (D,) arrays (-inf, inf where unbounded)."""
+    inf = jnp.full_like(flat0, jnp.inf)
+    low = unravel(-inf)
+    high = unravel(inf)
+    for p, (lo, hi) in objective.log_bounds.items():
+        low[p] = jnp.broadcast_to(lo, low[p].shape)
+        high[p] = jnp.broadcast_to(hi, high[p].shape)
+    return ravel_pytree(low)[0], ravel_pytree(high)[0]
+
+
+def tune_cma(objective: RobustObjective, *, generations: int = 20,
+             population: int | None = None, sigma: float = 0.3, seed: int = 0,
+             sigma_max: float | None = None, progress=None) -> TuneResult:
+    """Minimise ``objective`` with CMA-ES over the log-gains: one run of :func:`tune_cma_runs`.
 
     Args:
         objective: the training cost (gains, conditions, CVaR, bounds), as for gradient descent.
         generations: CMA-ES generations (each evaluates ``population`` gain sets on all B
             training conditions).
-        population: gain sets per generation, >= 2.
+        population: gain sets per generation, >= 2 (default :func:`default_population`).
         sigma: initial step size on the log-gains (a relative spread of the gains).
         seed: PRNG seed of the sampling.
+        sigma_max: cap on the step size (default: a quarter of the narrowest box width in log
+            space, ln(100)/4 = 1.15 for [1/10, 10] x the initial gains; none without bounds).
         progress: callable taking one line of text per generation.
+    """
+    return tune_cma_runs(objective, generations=generations, population=population,
+                         sigmas=[sigma], seeds=[seed], sigma_max=sigma_max,
+                         progress=progress)[0]
 
-    Candidates outside the bounds are projected into them before they are evaluated. Returns a
-    :class:`~jaxbiman.tuning.TuneResult` whose ``cost`` is the cost at the initial gains, then
-    the best cost found after each generation, and whose ``scenario`` has the best gains;
-    ``trace`` holds each generation's mean cost (``population_mean``) and step size (``sigma``).
+
+def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
+                  population: int | None = None, sigmas=(0.3,), seeds=(0,),
+                  trains: dict | None = None, sigma_max: float | None = None,
+                  progress=None) -> list[TuneResult]:
+    """R independent CMA-ES runs on ``objective`` at once (one batched call per generation
+    over R x P x B rollouts): run r starts at the initial gains with step ``sigmas[r]``,
+    samples with ``seeds[r]`` and trains on ``trains`` (``{path: (R, B)}``; default the
+    objective's conditions).
+
+    Boundary handling (Hansen's CMA-ES tutorial, "repair"): each candidate is projected into
+    the bounds, evaluated there, and the projected candidate is what ``tell`` receives, so the
+    distribution learns from the points it was scored on (telling the unprojected ones makes
+    leaving the box free, and the step size then grows past the box). The step size is capped
+    at ``sigma_max`` (evosax's ``std_max``; an initial step above it starts at it).
+
+    Returns one :class:`~jaxbiman.tuning.TuneResult` per run whose ``cost`` is the cost at the
+    initial gains, then the best cost found after each generation, and whose ``scenario`` has
+    the best gains; ``trace`` holds each generation's mean cost (``population_mean``) and step
+    size (``sigma``).
     """
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"tune_cma: generations = {generations!r} is out of range: allowed "
                          f"int >= 1")
+    theta0 = objective.theta0()
+    flat0, unravel = ravel_pytree(theta0)
+    population = default_population(flat0.size) if population is None else population
     if isinstance(population, bool) or not isinstance(population, int) or population < 2:
         raise ValueError(f"tune_cma: population = {population!r} is out of range: allowed "
                          f"int >= 2")
-    if not (np.isfinite(sigma) and sigma > 0):
-        raise ValueError(f"tune_cma: sigma = {sigma!r} is out of range: allowed finite > 0")
+    sigmas = np.atleast_1d(np.asarray(sigmas, float))
+    seeds = np.atleast_1d(np.asarray(seeds, int))
+    if not np.all(np.isfinite(sigmas) & (sigmas > 0)):
+        raise ValueError(f"tune_cma: sigma = {sigmas.tolist()!r} is out of range: allowed "
+                         f"finite > 0")
+    n_runs = len(sigmas)
+    if len(seeds) != n_runs:
+        raise ValueError(f"tune_cma_runs: {n_runs} sigma(s) but {len(seeds)} seed(s)")
+    low, high = _flat_bounds(objective, flat0, unravel)
+    if sigma_max is None:
+        width = float(jnp.min(high - low))
+        sigma_max = width / 4 if np.isfinite(width) else 1e8
+    if not (np.isfinite(sigma_max) and sigma_max > 0):
+        raise ValueError(f"tune_cma: sigma_max = {sigma_max!r} is out of range: allowed "
+                         f"finite > 0")
+    dtype = flat0.dtype
+    trains = trains if trains is not None else {
+        p: np.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.train.items()}
+    trains = {p: jnp.asarray(v, dtype) for p, v in trains.items()}
+    if {np.shape(v)[0] for v in trains.values()} != {n_runs}:
+        raise ValueError(f"tune_cma_runs: {n_runs} run(s), but the training draws' leading "
+                         f"axes are {[np.shape(v)[0] for v in trains.values()]}")
     cma_es = _evosax()
-    theta0 = objective.theta0()
-    flat0, unravel = ravel_pytree(theta0)
     es = cma_es(population_size=population, solution=jnp.zeros_like(flat0))
-    params = es.default_params.replace(std_init=jnp.asarray(sigma, flat0.dtype))
+    params = es.default_params.replace(std_max=float(sigma_max))
+    lo_z, hi_z = low - flat0, high - flat0  # the box in offsets from the initial gains
 
-    def members(z):  # (P, D) offsets -> {path: (P, ...)} log-gains, projected into the bounds
-        return objective.clip(jax.vmap(lambda zi: unravel(flat0 + zi))(z))
-
-    def generation(key, state):
+    def generation(key, state, train):
         k_ask, k_tell = jax.random.split(key)
         z, state = es.ask(k_ask, state, params)
-        thetas = members(z)
-        fitness = objective.population(thetas)
+        z = jnp.clip(z, lo_z, hi_z)  # repair: evaluate and tell the projected candidates
+        thetas = jax.vmap(lambda zi: unravel(flat0 + zi))(z)
+        fitness = objective.population(thetas, train)
         state, _ = es.tell(k_tell, z, fitness, state, params)
         return state, thetas, fitness
 
+    def init(key, sigma):  # a step size above the cap starts at the cap
+        sigma = jnp.minimum(sigma, params.std_max)
+        return es.init(key, jnp.zeros_like(flat0), params.replace(std_init=sigma))
+
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    keys, k_init = (jnp.stack(k) for k in zip(*(jax.random.split(k) for k in keys),
+                                               strict=True))
     if progress:
-        progress(f"compiling one CMA-ES generation ({population} x {objective.conditions} "
-                 f"rollouts x {objective.base.n_steps} steps) ...")
+        progress(f"compiling one CMA-ES generation ({n_runs} run(s) x {population} x "
+                 f"{objective.conditions} rollouts x {objective.base.n_steps} steps) ...")
     t0 = time.perf_counter()
-    key = jax.random.PRNGKey(seed)
-    key, k_init = jax.random.split(key)
-    state = es.init(k_init, jnp.zeros_like(flat0), params)
-    step = jax.jit(generation).lower(key, state).compile()
-    first = jax.jit(objective).lower(theta0).compile()
+    state = jax.jit(jax.vmap(init))(k_init, jnp.asarray(sigmas, dtype))
+    step = jax.jit(jax.vmap(generation)).lower(keys, state, trains).compile()
+    first = jax.jit(jax.vmap(objective.cost, in_axes=(None, 0))).lower(theta0, trains).compile()
     compile_seconds = time.perf_counter() - t0
     if progress:
         progress(f"compiled in {compile_seconds:.1f} s")
 
     t0 = time.perf_counter()
-    best_cost, best = float(first(theta0)), theta0
-    costs, means, sigmas = [best_cost], [best_cost], [sigma]
-    history = {p: [np.exp(np.asarray(v))] for p, v in theta0.items()}
+    start = np.asarray(first(theta0, trains))
+    best_cost = start.copy()
+    best = [theta0] * n_runs
+    costs, means, stds = [start.copy()], [start.copy()], [np.asarray(state.std)]
+    history = {p: [np.stack([np.asarray(get_path(objective.base, p))] * n_runs)]
+               for p in theta0}  # the initial gains exactly, not exp(log(g))
     for g in range(generations):
-        key, sub = jax.random.split(key)
-        state, thetas, fitness = step(sub, state)
-        fitness = np.asarray(fitness)
+        splits = jax.vmap(jax.random.split)(keys)
+        keys, sub = splits[:, 0], splits[:, 1]
+        state, thetas, fitness = step(sub, state, trains)
+        fitness = np.asarray(fitness)  # (R, P)
         if not np.all(np.isfinite(fitness)):
             raise FloatingPointError(f"tune_cma: non-finite cost in generation {g}")
-        i = int(np.argmin(fitness))
-        if fitness[i] < best_cost:
-            best_cost, best = float(fitness[i]), {p: v[i] for p, v in thetas.items()}
-        costs.append(best_cost)
-        means.append(float(fitness.mean()))
-        sigmas.append(float(state.std))
+        for r in range(n_runs):
+            i = int(np.argmin(fitness[r]))
+            if fitness[r, i] < best_cost[r]:
+                best_cost[r] = fitness[r, i]
+                best[r] = {p: v[r, i] for p, v in thetas.items()}
+        costs.append(best_cost.copy())
+        means.append(fitness.mean(axis=1))
+        stds.append(np.asarray(state.std))
         for p in history:
-            history[p].append(np.exp(np.asarray(best[p])))
+            history[p].append(np.stack([np.exp(np.asarray(b[p])) for b in best]))
         if progress:
             elapsed = time.perf_counter() - t0
             left = elapsed / (g + 1) * (generations - g - 1)
-            progress(f"generation {g + 1:3d}/{generations}: best {best_cost:.5f}, mean "
-                     f"{means[-1]:.5f}  ({elapsed:.1f} s, about {left:.0f} s left)")
+            text = (f"best {best_cost[0]:.5f}, mean {means[-1][0]:.5f}" if n_runs == 1 else
+                    f"best of each run {best_cost.min():.5f} to {best_cost.max():.5f}")
+            progress(f"generation {g + 1:3d}/{generations}: {text}  ({elapsed:.1f} s, about "
+                     f"{left:.0f} s left)")
     seconds = time.perf_counter() - t0
     forward = objective.steps_per_evaluation * (1 + population * np.arange(generations + 1))
-    return TuneResult(objective.scenario(best), np.asarray(costs),
-                      {p: np.stack(v) for p, v in history.items()}, seconds, compile_seconds,
-                      forward_steps=forward, backward_steps=np.zeros_like(forward),
-                      method="cma-es", trace={"population_mean": np.asarray(means),
-                                              "sigma": np.asarray(sigmas)})
+    costs, means, stds = np.stack(costs), np.stack(means), np.stack(stds)
+    return [TuneResult(objective.scenario(best[r]), costs[:, r],
+                       {p: np.stack(v)[:, r] for p, v in history.items()}, seconds / n_runs,
+                       compile_seconds, forward_steps=forward,
+                       backward_steps=np.zeros_like(forward), method="cma-es",
+                       trace={"population_mean": means[:, r], "sigma": stds[:, r]})
+            for r in range(n_runs)]

@@ -20,16 +20,39 @@ from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
-__all__ = ["default_cost", "TuneResult", "tune", "sensitivity", "GAINS", "robust_cost",
-           "batch_cost", "RobustObjective", "tune_robust", "descend", "heldout_table"]
+__all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
+           "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
+           "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
+           "EFFORT_WEIGHT", "FAILURE_PENALTY"]
 
 
-def default_cost(summary: Summary, effort_weight: float = 1e-6, horizon: float = 1.0):
-    """Mean RMS ||eps_x|| of both hands + ``effort_weight`` x effort per second, plus a penalty
-    of 10 per unit of horizon lost to a failure (a failed run stops accumulating cost)."""
+#: m: the tracking term of the tuning costs is the pose error in units of this (1 mm), so a
+#: cost of 5 means about 5 mm of RMS tracking error.
+TRACKING_SCALE = 1e-3
+
+#: effort weight of the tuning costs, per N^2 m^2 of effort rate (1/s x N^2 m^2 s): at the
+#: paper's gains (effort rate ~5.6e3 N^2 m^2/s, pose error ~7.7 mm) effort is ~7 % of the cost.
+EFFORT_WEIGHT = 1e-4
+
+
+def tracking_cost(summary: Summary):
+    """Mean over the hands of RMS ||[x - x*; w e_R]|| (``Summary.rms_pose_error_m``) in units of
+    :data:`TRACKING_SCALE` (mm): the tracking term of every tuning cost. Built from the pose
+    error alone, it means the same whatever the gains (kappa included)."""
+    return jnp.mean(summary.rms_pose_error_m) / TRACKING_SCALE
+
+
+#: cost per unit of horizon lost to a failure (a failed run stops accumulating tracking cost):
+#: a drop half-way costs 50, several times the paper gains' whole tracking cost.
+FAILURE_PENALTY = 100.0
+
+
+def default_cost(summary: Summary, effort_weight: float = EFFORT_WEIGHT, horizon: float = 1.0):
+    """:func:`tracking_cost` (mm) + ``effort_weight`` x effort per second, plus
+    :data:`FAILURE_PENALTY` per unit of horizon lost to a failure."""
     lost = 1.0 - summary.duration_s / horizon
     effort_rate = jnp.sum(summary.effort) / jnp.maximum(summary.duration_s, 1e-9)
-    return jnp.mean(summary.rms_tracking_error) + effort_weight * effort_rate + 10.0 * lost
+    return tracking_cost(summary) + effort_weight * effort_rate + FAILURE_PENALTY * lost
 
 
 def _log_bounds(bounds, base, paths, dtype, who: str) -> dict:
@@ -103,39 +126,113 @@ def _with_gains(sc: Scenario, theta: dict) -> Scenario:
     return sc
 
 
-def _descend(who: str, loss, theta: dict, *, steps: int, opt, log_bounds: dict, progress,
-             compiling: str, label: str = "cost"):
-    """Compile ``value_and_grad(loss)`` once, then ``steps`` updates of ``opt`` on the
-    log-gains ``theta``, each projected into ``log_bounds``. Returns ``(theta, costs,
-    history, seconds, compile_seconds)``; costs and history have ``steps + 1`` entries."""
+def _exact_start(history: dict, base: Scenario, theta: dict, theta0: dict) -> dict:
+    """``history`` ({path: (K, R, ...)}) with the first entry of every run that started at
+    the base gains set to the base values themselves (exp(log(g)) is g only to round-off:
+    tuned.json would store 5 as 4.999999999999999)."""
+    out = {}
+    for p, h in history.items():
+        h = np.array(h)
+        start = np.asarray(theta[p])
+        for r in range(h.shape[1]):
+            if np.array_equal(start[r], np.asarray(theta0[p])):
+                h[0, r] = np.asarray(get_path(base, p))
+        out[p] = h
+    return out
+
+
+def _per_run(scales, u):
+    """Multiply each run's slice of ``u`` (leading axis R) by ``scales`` (R,)."""
+    return u * scales.reshape((-1,) + (1,) * (u.ndim - 1))
+
+
+def _where_runs(mask, a, b):
+    """Run by run (leading axis R), ``a`` where ``mask`` (R,) is set, else ``b``."""
+    mask = jnp.asarray(mask)
+    return jax.tree_util.tree_map(
+        lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (jnp.ndim(x) - 1)), x, y), a, b)
+
+
+def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, log_bounds: dict,
+             progress, compiling: str, label: str = "cost", args=(), reject: float | None = None):
+    """R independent descents at once: ``theta`` holds R runs' log-gains (leading axis R),
+    ``value_and_grad(theta, *args)`` maps them to ((R,) costs, gradients; ``args`` are data
+    such as training conditions, passed as arguments so that they are not baked into the
+    compiled program as constants). Compiles it once, then ``steps`` updates of ``opt``
+    (vmapped over the runs, run r's update scaled by ``scales[r]``, its learning rate), each
+    projected into ``log_bounds``.
+
+    With ``reject`` (a fraction), an iterate whose cost exceeds the run's best so far by more
+    than that fraction is rejected: the run goes back to its best iterate (and the gradient
+    measured there), its optimiser state starts afresh and its step is halved. Nothing is
+    evaluated twice, so the budget is the same. Returns ``(theta, costs (steps + 1, R), history
+    {path: (steps + 1, R, ...)}, seconds, compile_seconds, trace)``; ``trace`` holds
+    ``rejected`` (steps + 1, R) and ``scale`` (steps + 1, R), the step factor in force."""
     if progress:
         progress(compiling)
     t0 = time.perf_counter()
-    value_and_grad = jax.jit(jax.value_and_grad(loss)).lower(theta).compile()
+    value_and_grad = jax.jit(value_and_grad).lower(theta, *args).compile()
     compile_seconds = time.perf_counter() - t0
     if progress:
         progress(f"compiled in {compile_seconds:.1f} s")
-    state = opt.init(theta)
-    costs, history = [], {p: [] for p in theta}
+    dtype = jnp.result_type(*jax.tree_util.tree_leaves(theta))
+    scale = np.array(np.broadcast_to(np.asarray(scales, float), (len(next(iter(
+        theta.values()))),)))
+
+    @jax.jit
+    def update(grad, state, theta, scales):
+        updates, state = jax.vmap(opt.update)(grad, state, theta)
+        updates = jax.tree_util.tree_map(lambda u: _per_run(scales, u), updates)
+        return _clip(optax.apply_updates(theta, updates), log_bounds), state
+
+    fresh = jax.vmap(opt.init)(theta)
+    state = fresh
+    costs, history, rejected, scale_log = [], {p: [] for p in theta}, [], []
+    best = None
     t0 = time.perf_counter()
     for i in range(steps + 1):
-        value, grad = value_and_grad(theta)
-        costs.append(float(value))
+        value, grad = value_and_grad(theta, *args)
+        value = np.asarray(value)
+        costs.append(value)
         for p in theta:
             history[p].append(np.exp(np.asarray(theta[p])))
+        bad = np.zeros(value.shape, bool)
+        if reject is not None:
+            if best is None:
+                best = (value.copy(), theta, grad)
+            else:
+                bad = value > best[0] + reject * np.abs(best[0])
+                better = value < best[0]
+                best = (np.where(better, value, best[0]), _where_runs(better, theta, best[1]),
+                        _where_runs(better, grad, best[2]))
+        rejected.append(bad)
+        scale_log.append(scale.copy())
         if progress:
             elapsed = time.perf_counter() - t0
             left = elapsed / (i + 1) * (steps - i)
-            progress(f"step {i:3d}/{steps}: {label} {float(value):.5f}  "
-                     f"({elapsed:.1f} s, about {left:.0f} s left)")
+            text = (f"{value[0]:.5f}" if value.size == 1 else
+                    f"best {value.min():.5f}, median {np.median(value):.5f}, worst "
+                    f"{value.max():.5f} of {value.size} runs")
+            note = f", {int(bad.sum())} rejected" if bad.any() else ""
+            progress(f"step {i:3d}/{steps}: {label} {text}{note}  ({elapsed:.1f} s, about "
+                     f"{left:.0f} s left)")
         if i == steps:
             break
-        if not all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad)):
-            raise FloatingPointError(f"{who}: non-finite gradient at step {i}")
-        updates, state = opt.update(grad, state, theta)
-        theta = _clip(optax.apply_updates(theta, updates), log_bounds)
-    return (theta, np.asarray(costs), {p: np.stack(v) for p, v in history.items()},
-            time.perf_counter() - t0, compile_seconds)
+        if bad.any():  # back to the best iterate, afresh, with half the step
+            theta = _where_runs(bad, best[1], theta)
+            grad = _where_runs(bad, best[2], grad)
+            state = _where_runs(bad, fresh, state)
+            scale = np.where(bad, scale / 2, scale)
+        finite = np.logical_and.reduce([np.all(np.isfinite(np.asarray(g)).reshape(len(value), -1),
+                                               axis=1)
+                                        for g in jax.tree_util.tree_leaves(grad)])
+        if not finite.all():
+            raise FloatingPointError(f"{who}: non-finite gradient at step {i} (run(s) "
+                                     f"{np.flatnonzero(~finite).tolist()})")
+        theta, state = update(grad, state, theta, jnp.asarray(scale, dtype))
+    trace = {"rejected": np.stack(rejected), "scale": np.stack(scale_log)}
+    return (theta, np.stack(costs), {p: np.stack(v) for p, v in history.items()},
+            time.perf_counter() - t0, compile_seconds, trace)
 
 
 @dataclasses.dataclass
@@ -188,17 +285,23 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     _check_descent("tune", steps, learning_rate, optimizer)
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
-    theta = _log_gains(base, paths)
+    theta = {p: v[None] for p, v in _log_gains(base, paths).items()}  # one run
     log_bounds = _log_bounds(bounds, base, paths, jnp.result_type(base.q0), "tune")
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
     # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
-    theta, costs, history, seconds, compile_seconds = _descend(
-        "tune", lambda th: cost(evaluate(_with_gains(base, th), engine="reference")), theta,
-        steps=steps, opt=optimizer or optax.adam(learning_rate), log_bounds=log_bounds,
-        progress=progress,
+    loss = lambda th: cost(evaluate(_with_gains(base, th), engine="reference"))  # noqa: E731
+    # optax.adam(lr) is scale_by_adam, then scale(-lr): the learning rate is the run's scale
+    opt = optimizer or optax.chain(optax.scale_by_adam(), optax.scale(-1.0))
+    start = theta
+    theta, costs, history, seconds, compile_seconds, _ = _descend(
+        "tune", jax.vmap(jax.value_and_grad(loss)), theta, steps=steps, opt=opt,
+        scales=[1.0 if optimizer else learning_rate], log_bounds=log_bounds, progress=progress,
         compiling=f"compiling the gradient of the cost over {base.n_steps} control steps ...")
     done = base.n_steps * np.arange(1, steps + 2)
-    return TuneResult(_with_gains(base, theta), costs, history, seconds, compile_seconds,
+    history = _exact_start(history, base, start, _log_gains(base, paths))
+    theta = {p: v[0] for p, v in theta.items()}
+    return TuneResult(_with_gains(base, theta), costs[:, 0],
+                      {p: v[:, 0] for p, v in history.items()}, seconds, compile_seconds,
                       forward_steps=done, backward_steps=done)
 
 
@@ -211,20 +314,21 @@ GAINS = ("controller.kappa", "controller.margin",
 
 
 def _outputs(summary: Summary):
-    """(mean RMS ||eps_x|| over the hands, effort summed over the arms)."""
-    return jnp.stack([jnp.mean(summary.rms_tracking_error), jnp.sum(summary.effort)])
+    """(mean RMS pose error over the hands, m; effort summed over the arms, N^2 m^2 s)."""
+    return jnp.stack([jnp.mean(summary.rms_pose_error_m), jnp.sum(summary.effort)])
 
 
 def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) -> list[dict]:
     """Sensitivity of the tracking error and the effort to every gain at ``base``.
 
-    For each entry of each gain at ``paths`` (all > 0): d(RMS ||eps_x||)/d log(gain) and
+    For each entry of each gain at ``paths`` (all > 0): d(RMS pose error, m; the mean of the
+    hands' ``Summary.rms_pose_error_m``, whose meaning no gain changes)/d log(gain) and
     d(effort)/d log(gain), by reverse-mode autodiff through the whole rollout (reference
     engine), and, unless ``fd_step`` is None, the same by central finite differences in log
     space (step ``fd_step``), so each row carries its own check.
 
-    Returns one dict per scalar gain: ``path``, ``index``, ``value``, ``d_rms``, ``d_effort``
-    and, with finite differences, ``fd_rms``, ``fd_effort``.
+    Returns one dict per scalar gain: ``path``, ``index``, ``value``, ``d_error``,
+    ``d_effort`` and, with finite differences, ``fd_error``, ``fd_effort``.
     """
     validate(base)
     paths = [p for p in paths if np.size(get_path(base, p)) > 0]
@@ -246,13 +350,13 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
         for index in np.ndindex(values.shape):
             d = np.asarray(jac[p])[(slice(None),) + index]
             row = {"path": p, "index": list(index), "value": float(values[index]),
-                   "d_rms": float(d[0]), "d_effort": float(d[1])}
+                   "d_error": float(d[0]), "d_effort": float(d[1])}
             if fd_step is not None:
                 bump = jnp.zeros(values.shape, dtype).at[index].set(fd_step)
                 up = {**theta, p: theta[p] + bump}
                 down = {**theta, p: theta[p] - bump}
                 fd = (np.asarray(forward(up)) - np.asarray(forward(down))) / (2 * fd_step)
-                row.update(fd_rms=float(fd[0]), fd_effort=float(fd[1]))
+                row.update(fd_error=float(fd[0]), fd_effort=float(fd[1]))
             rows.append(row)
     return rows
 
@@ -260,17 +364,19 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
 # --------------------------------------------------------------------------- robust tuning
 
 
-def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = 1e-6,
-                barrier_weight: float = 1.0, barrier_width: float = 0.01):
-    """Cost of one rollout for tuning over many conditions: mean RMS ||eps_x|| of the hands +
-    ``effort_weight`` x effort per second + smooth barriers on the limits + 10 per unit of
-    horizon lost to a failure.
+def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = EFFORT_WEIGHT,
+                barrier_weight: float = 10.0, barrier_width: float = 0.01):
+    """Cost of one rollout for tuning over many conditions: :func:`tracking_cost` (the pose
+    error in mm, which no gain can redefine) + ``effort_weight`` x effort per second + smooth
+    barriers on the limits + :data:`FAILURE_PENALTY` per unit of horizon lost to a failure.
 
     The barriers are softplus terms, ``barrier_weight * log(1 + exp((x / x_max - 1) /
     barrier_width))`` for the hand distance against 2r, the joint speed against
     ``limits.max_joint_speed`` and the hand error against ``limits.max_position_error``: small
     far from a limit, they grow smoothly as a run approaches it, so the gradient pushes away
-    from a drop before it happens, and a run that still fails keeps a non-zero gradient.
+    from a drop before it happens, and a run that still fails keeps a non-zero gradient. (The
+    paper's hands start at 0.96 x 2r, so the hand-distance barrier never falls below ~0.18:
+    a constant that moves no gradient, about 2 % of the paper gains' cost.)
     """
     horizon = sc.n_steps * sc.control_dt
     lost = 1.0 - summary.duration_s / horizon
@@ -279,8 +385,8 @@ def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = 1e-6,
               summary.max_joint_speed / sc.limits.max_joint_speed,
               jnp.max(summary.max_position_error_m) / sc.limits.max_position_error)
     barrier = sum(jax.nn.softplus((r - 1.0) / barrier_width) for r in ratios)
-    return (jnp.mean(summary.rms_tracking_error) + effort_weight * effort_rate
-            + barrier_weight * barrier + 10.0 * lost)
+    return (tracking_cost(summary) + effort_weight * effort_rate + barrier_weight * barrier
+            + FAILURE_PENALTY * lost)
 
 
 def batch_cost(costs, cvar: float | None = None):
@@ -294,22 +400,50 @@ def batch_cost(costs, cvar: float | None = None):
     return jnp.mean(jax.lax.top_k(costs, k)[0])
 
 
+def _with_conditions(batched: Scenario, base: Scenario, conditions: dict) -> Scenario:
+    """``batched`` with its swept leaves set to ``conditions`` ({path: (B,) or (B, ...)}, may be
+    traced), a scalar axis of a vector leaf scaling the base value as in ``batched_scenario``."""
+    for p, v in conditions.items():
+        leaf = get_path(base, p)
+        v = jnp.asarray(v, jnp.result_type(leaf))
+        if v.ndim == 1 and jnp.ndim(leaf) >= 1:
+            v = v.reshape((-1,) + (1,) * jnp.ndim(leaf)) * leaf
+        batched = set_path(batched, p, v)
+    return batched
+
+
+def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
+    """Scenario of P gain sets x B conditions (member m's condition k at row m B + k) from a
+    batched scenario of B conditions and ``{path: (P, ...)}`` log-gains; with its in_axes."""
+    n_pop = next(iter(thetas.values())).shape[0]
+    is_none = lambda a: a is None  # noqa: E731
+    sc = jax.tree_util.tree_map(
+        lambda x, a: x if a is None else jnp.tile(x, (n_pop,) + (1,) * (x.ndim - 1)),
+        sc, in_axes, is_leaf=is_none)
+    for p, v in thetas.items():
+        sc = set_path(sc, p, jnp.exp(jnp.repeat(v, b, axis=0)))
+        in_axes = set_path(in_axes, p, 0)
+    return sc, in_axes
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustObjective:
     """The training cost of robust tuning, as a function of the log-gains at ``paths``:
     :func:`batch_cost` (mean or CVaR) over the training conditions of :func:`robust_cost`.
 
-    Gradient descent (:func:`tune_robust`) and CMA-ES (:func:`jaxbiman.cmaes.tune_cma`)
-    minimise this same object, so their costs, budgets and held-out results compare directly.
-    Calling it on ``{path: log-gain}`` gives the batch cost (jit, grad and vmap compose);
-    :meth:`population` evaluates many gain sets as one batched call.
+    Gradient descent (:func:`tune_robust`, :func:`descend_runs`) and CMA-ES
+    (:func:`jaxbiman.cmaes.tune_cma`) minimise this same object, so their costs, budgets and
+    held-out results compare directly. Calling it on ``{path: log-gain}`` gives the batch cost
+    (jit, grad and vmap compose); :meth:`cost` takes the training conditions as an argument too
+    (so many training draws share one compiled function) and :meth:`population` evaluates many
+    gain sets as one batched call.
     """
 
     base: Scenario  # the scenario whose gains are tuned; its values are the initial gains
     paths: tuple  # dotted paths of the tuned gains (each > 0, tuned in log space)
     train: dict  # path -> (B,) values: the training conditions, one value per condition
     cvar: float | None = None  # None: mean over the batch; alpha: mean of the worst alpha B
-    effort_weight: float = 1e-6  # weight of the effort rate (1 / (N^2 m^2)) in robust_cost
+    effort_weight: float = EFFORT_WEIGHT  # weight of the effort rate (per N^2 m^2), robust_cost
     bounds: dict | None = None  # {path: (low, high)} box for some gains, 0 < low <= gain
     engine: str = "reference"  # simulate.ENGINES: the reference compiles its gradient fast
     checkpoint: bool = True  # jax.checkpoint on the scan body: memory flat in the horizon
@@ -363,37 +497,43 @@ class RobustObjective:
         """The base scenario with the gains exp(theta)."""
         return _with_gains(self.base, theta)
 
+    def _training(self, train):
+        batched, in_axes = self._batched
+        if train is None:
+            return batched, in_axes
+        if set(train) != set(self.train):
+            raise ValueError(f"RobustObjective: train names {sorted(train)}, the objective's "
+                             f"conditions are {sorted(self.train)}")
+        return _with_conditions(batched, self.base, train), in_axes
+
     def _rollout_cost(self, sc: Scenario):
         s = evaluate(sc, engine=self.engine, checkpoint=self.checkpoint)
         return robust_cost(s, sc, effort_weight=self.effort_weight)
 
-    def __call__(self, theta: dict):
-        """The batch cost at the log-gains ``theta`` (a scalar)."""
-        batched, in_axes = self._batched
+    def cost(self, theta: dict, train: dict | None = None):
+        """The batch cost at the log-gains ``theta`` on the training conditions ``train``
+        (``{path: (B,) values}`` on the objective's paths, may be traced; default its own)."""
+        batched, in_axes = self._training(train)
         costs = jax.vmap(self._rollout_cost, in_axes=(in_axes,))(_with_gains(batched, theta))
         return batch_cost(costs, self.cvar)
 
-    def population(self, thetas: dict):
-        """(P,) batch costs of P gain sets ``{path: (P, ...) log-gains}``, as one vmapped call
-        over the P x B rollouts."""
-        batched, in_axes = self._batched
+    def __call__(self, theta: dict):
+        """The batch cost at the log-gains ``theta`` (a scalar)."""
+        return self.cost(theta)
+
+    def population(self, thetas: dict, train: dict | None = None):
+        """(P,) batch costs of P gain sets ``{path: (P, ...) log-gains}`` (on ``train``, as
+        for :meth:`cost`), as one vmapped call over the P x B rollouts."""
+        batched, in_axes = self._training(train)
         n_pop = next(iter(thetas.values())).shape[0]
-        b = self.conditions
-        is_none = lambda a: a is None  # noqa: E731
-        sc = jax.tree_util.tree_map(  # condition k of member m at row m B + k
-            lambda x, a: x if a is None else jnp.tile(x, (n_pop,) + (1,) * (x.ndim - 1)),
-            batched, in_axes, is_leaf=is_none)
-        axes = in_axes
-        for p, v in thetas.items():
-            sc = set_path(sc, p, jnp.exp(jnp.repeat(v, b, axis=0)))
-            axes = set_path(axes, p, 0)
-        costs = jax.vmap(self._rollout_cost, in_axes=(axes,))(sc).reshape(n_pop, b)
+        sc, axes = _tile_members(batched, in_axes, thetas, self.conditions)
+        costs = jax.vmap(self._rollout_cost, in_axes=(axes,))(sc).reshape(n_pop, -1)
         return jax.vmap(lambda c: batch_cost(c, self.cvar))(costs)
 
 
 def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
                 learning_rate: float = 0.05, cvar: float | None = None,
-                effort_weight: float = 1e-6, optimizer=None, progress=None,
+                effort_weight: float = EFFORT_WEIGHT, optimizer=None, progress=None,
                 bounds: dict | None = None, engine: str = "reference") -> TuneResult:
     """Tune the gains at ``paths`` over a batch of conditions by gradient descent.
 
@@ -426,34 +566,110 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
 
 def descend(objective: RobustObjective, *, steps: int = 20, learning_rate: float = 0.05,
             optimizer=None, progress=None) -> TuneResult:
-    """Gradient descent on a :class:`RobustObjective` (what :func:`tune_robust` runs)."""
+    """Gradient descent on a :class:`RobustObjective` (what :func:`tune_robust` runs): one
+    run of :func:`descend_runs` from the initial gains on the objective's conditions."""
     _check_descent("descend", steps, learning_rate, optimizer)
-    schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
-    opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.adam(schedule))
-    theta, costs, history, seconds, compile_seconds = _descend(
-        "tune_robust", objective, objective.theta0(), steps=steps,
-        log_bounds=objective.log_bounds, progress=progress, opt=opt,
-        compiling=f"compiling the batched gradient ({objective.conditions} conditions x "
-                  f"{objective.base.n_steps} steps) ...", label="batch cost")
+    return descend_runs(objective, steps=steps, learning_rates=[learning_rate],
+                        optimizer=optimizer, progress=progress)[0]
+
+
+def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=(0.05,),
+                 starts: dict | None = None, trains: dict | None = None, optimizer=None,
+                 reject: float | None = None, progress=None) -> list[TuneResult]:
+    """R gradient descents on ``objective`` at once, as one batched ``value_and_grad``: run r
+    starts from ``starts`` (``{path: (R, ...)}`` log-gains; default the initial gains), trains
+    on ``trains`` (``{path: (R, B)}`` on the objective's condition paths; default its own
+    conditions) and steps with ``learning_rates[r]`` (the peak of the default schedule: clip
+    to global norm 1 per run, then Adam on a cosine decay to a tenth over ``steps``; with
+    ``optimizer``, a factor on its updates). The runs are independent (each has its own Adam
+    state and gradient clip); batching them only shares the compiled function and the
+    vectorised rollouts. ``reject`` (a fraction, e.g. 0.1): an iterate more than that much
+    costlier than the run's best is rejected, and the run restarts from its best iterate with
+    half the step (the landscape has cliffs where training conditions start to fail; see
+    ``_descend``). Returns one :class:`TuneResult` per run; its ``scenario`` has the
+    best iterate's gains (the lowest training cost measured on the way, as CMA-ES keeps its best
+    candidate: no extra evaluation), its ``cost`` the cost of every iterate."""
+    rates = np.atleast_1d(np.asarray(learning_rates, float))
+    for lr in rates:
+        _check_descent("descend_runs", steps, float(lr), optimizer)
+    n_runs = len(rates)
+    theta = starts if starts is not None else {
+        p: jnp.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.theta0().items()}
+    theta = objective.clip({p: jnp.asarray(v) for p, v in theta.items()})
+    trains = trains if trains is not None else {
+        p: np.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.train.items()}
+    shapes = {p: np.shape(v)[0] for p, v in {**theta, **trains}.items()}
+    if set(shapes.values()) != {n_runs}:
+        raise ValueError(f"descend_runs: {n_runs} learning rate(s), but the runs' leading axes "
+                         f"are {shapes}")
+    dtype = jnp.result_type(objective.base.q0)
+    trains = {p: jnp.asarray(v, dtype) for p, v in trains.items()}
+    schedule = optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.1)
+    opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam(),
+                                   optax.scale_by_schedule(schedule), optax.scale(-1.0))
+    grad_fn = jax.value_and_grad(objective.cost)
+    start = theta
+    theta, costs, history, seconds, compile_seconds, trace = _descend(
+        "tune_robust", jax.vmap(grad_fn), theta, args=(trains,), steps=steps, opt=opt,
+        scales=rates, log_bounds=objective.log_bounds, progress=progress, reject=reject,
+        compiling=f"compiling the batched gradient ({n_runs} run(s) x {objective.conditions} "
+                  f"conditions x {objective.base.n_steps} steps) ...", label="batch cost")
     done = objective.steps_per_evaluation * np.arange(1, steps + 2)
-    return TuneResult(objective.scenario(theta), costs, history, seconds, compile_seconds,
-                      forward_steps=done, backward_steps=done)
+    history = _exact_start(history, objective.base, start, objective.theta0())
+    best = np.argmin(costs, axis=0)  # (R,) the best iterate of each run
+    return [TuneResult(objective.base.with_gains({p: v[best[r], r].tolist()
+                                                  for p, v in history.items()}), costs[:, r],
+                       {p: v[:, r] for p, v in history.items()}, seconds / n_runs,
+                       compile_seconds, forward_steps=done, backward_steps=done,
+                       method="adam" if reject is None else "adam+reject",
+                       trace={"learning_rate": trace["scale"][:, r],
+                              "rejected": trace["rejected"][:, r]})
+            for r in range(n_runs)]
 
 
-def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "reference") -> dict:
-    """Compare scenarios (e.g. ``{"paper gains": sc0, "tuned": result.scenario}``) on the
-    same held-out conditions ``{path: (N,) values}``: per scenario the success rate, the mean
-    and worst RMS ||eps_x|| over the completed runs and their mean effort (N^2 m^2 s)."""
-    from .sweep import run_sweep
+#: the columns of :func:`heldout_table`'s rows besides the counts (all over completed runs).
+HELDOUT_COLUMNS = ("mean_error_mm", "worst_error_mm", "mean_position_mm", "worst_position_mm",
+                   "mean_orientation_mrad", "mean_eps_x", "mean_effort")
 
-    table = {}
-    for label, sc in scenarios.items():
-        r = run_sweep(sc, conditions, product=False, engine=engine)
-        ok = np.asarray(r["completed"], bool)
-        rms = np.asarray(r["rms_tracking_error"]).mean(axis=1)
-        effort = np.asarray(r["effort"]).sum(axis=1)
-        table[label] = {"conditions": int(ok.size), "success_rate": float(ok.mean()),
-                        "mean_rms": float(rms[ok].mean()) if ok.any() else None,
-                        "worst_rms": float(rms[ok].max()) if ok.any() else None,
-                        "mean_effort": float(effort[ok].mean()) if ok.any() else None}
-    return table
+
+def heldout_row(s: Summary) -> dict:
+    """One :func:`heldout_table` row from a batch of N summaries (fields with a leading N
+    axis): success rate, and over the completed runs the mean and worst RMS pose error (mm,
+    the tuning error), RMS position error (mm), mean RMS orientation error (mrad), mean RMS
+    ||eps_x|| (kappa-dependent, for reference) and mean effort (N^2 m^2 s), each averaged over
+    the hands (effort summed over the arms)."""
+    ok = np.asarray(s.completed, bool)
+    columns = {"error_mm": 1e3 * np.asarray(s.rms_pose_error_m).mean(axis=1),
+               "position_mm": 1e3 * np.asarray(s.rms_position_error_m).mean(axis=1),
+               "orientation_mrad": 1e3 * np.asarray(s.rms_orientation_error_rad).mean(axis=1),
+               "eps_x": np.asarray(s.rms_tracking_error).mean(axis=1),
+               "effort": np.asarray(s.effort).sum(axis=1)}
+    row = {"conditions": int(ok.size), "success_rate": float(ok.mean())}
+    for name, values in columns.items():
+        row[f"mean_{name}"] = float(values[ok].mean()) if ok.any() else None
+        if name in ("error_mm", "position_mm"):
+            row[f"worst_{name}"] = float(values[ok].max()) if ok.any() else None
+    return row
+
+
+def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "fast") -> dict:
+    """Compare scenarios (e.g. ``{"paper gains": sc0, "tuned": result.scenario}``, all of one
+    structure) on the same held-out conditions ``{path: (N,) values}``: one vmapped call over
+    every scenario and condition; per scenario a :func:`heldout_row`."""
+    from .sweep import batched_scenario
+
+    labels = list(scenarios)
+    for sc in scenarios.values():
+        validate(sc)
+    first, cond_axes = batched_scenario(scenarios[labels[0]], conditions)
+    validate(first, batched=True)
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]),
+                                     *scenarios.values())
+
+    def on_conditions(sc):
+        batched = _with_conditions(sc, sc, conditions)
+        return jax.vmap(lambda c: evaluate(c, engine=engine), in_axes=(cond_axes,))(batched)
+
+    summaries = jax.jit(jax.vmap(on_conditions))(stacked)
+    return {label: heldout_row(jax.tree_util.tree_map(lambda x, i=i: x[i], summaries))
+            for i, label in enumerate(labels)}

@@ -16,18 +16,25 @@ import time
 from pathlib import Path
 
 import jax
+import jax.flatten_util
 import numpy as np
 
 from .scenarios import get_path
-from .tuning import RobustObjective, TuneResult, descend, heldout_table
+from .tuning import RobustObjective, TuneResult, descend, descend_runs, heldout_table
 
 __all__ = ["check_disjoint", "measure_backward_cost", "compare", "pareto", "format_heldout",
-           "format_summary", "write_study", "result_doc", "load_study"]
+           "heldout_line", "format_summary", "write_study", "result_doc", "load_study",
+           "random_starts", "replicate", "step_sizes", "aggregate", "format_replicated",
+           "batched_backward_cost", "gradient_check", "merge_studies"]
 
 
 def check_disjoint(base, train: dict, heldout: dict) -> None:
     """Raise ``ValueError`` if a held-out condition equals a training condition (compared on
-    the union of their paths, a path a set leaves out taking the base scenario's value)."""
+    the union of their paths, a path a set leaves out taking the base scenario's value).
+
+    This guards against reusing a training draw (or listing a condition twice), nothing more:
+    two continuous draws never coincide, so a held-out set from the same box is a fresh draw
+    from the same distribution, not a set of conditions far from the training ones."""
     paths = sorted(set(train) | set(heldout))
 
     def rows(conditions):
@@ -67,7 +74,7 @@ def measure_backward_cost(objective: RobustObjective, repeats: int = 2) -> dict:
 
 def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
             learning_rate: float = 0.05, cma: bool = True, cma_budget_factor: float = 1.0,
-            population: int = 16, sigma: float = 0.3, seed: int = 0,
+            population: int | None = None, sigma: float = 0.3, seed: int = 0,
             backward_cost: float | None = None, heldout_engine: str = "reference",
             cma_engine: str | None = None, progress=None) -> dict:
     """Tune ``objective`` by gradient descent (``steps`` updates) and, with ``cma``, by CMA-ES
@@ -97,8 +104,10 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
     budget = float(gradient.budget(r)[-1])
     cma_result, within = None, None
     if cma:
-        from .cmaes import generations_for_budget, tune_cma
+        from .cmaes import default_population, generations_for_budget, tune_cma
 
+        if population is None:
+            population = default_population(sum(np.size(v) for v in objective.theta0().values()))
         generations = generations_for_budget(objective, cma_budget_factor * budget, population)
         say(f"CMA-ES: {generations} generations of {population} "
             f"({cma_budget_factor:g} x the gradient's budget of {budget:.3g} steps)")
@@ -120,7 +129,8 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
         say(f"held-out set {group!r}: {len(next(iter(conditions.values())))} conditions")
         tables[group] = heldout_table(scenarios, conditions, engine=heldout_engine)
     return {"gradient": gradient, "cma": cma_result, "timing": timing,
-            "equal_budget": {"forward_steps": budget, "gradient_cost": float(gradient.cost[-1]),
+            "equal_budget": {"forward_steps": budget,
+                             "gradient_cost": float(np.min(gradient.cost)),
                              "cma_cost": within},
             "heldout": tables}
 
@@ -148,19 +158,33 @@ def pareto(objective: RobustObjective, weights, *, steps: int = 15,
     return rows
 
 
+def _f(x, fmt):
+    return "-" if x is None else format(x, fmt)
+
+
+HELDOUT_HEADER = ["| gains | success | mean RMS pose error (mm) | worst (mm) | mean RMS position "
+                  "error (mm) | worst (mm) | mean RMS orientation error (mrad) | mean RMS ‖ε_x‖ "
+                  "(own κ) | mean effort (N² m² s) |", "|---|---|---|---|---|---|---|---|---|"]
+
+
+def heldout_line(label: str, row: dict) -> str:
+    """One markdown row of :data:`HELDOUT_HEADER` from a :func:`~jaxbiman.tuning.heldout_row`."""
+    return (f"| {label} | {row['success_rate']:.0%} | {_f(row['mean_error_mm'], '.3f')} | "
+            f"{_f(row['worst_error_mm'], '.3f')} | {_f(row['mean_position_mm'], '.3f')} | "
+            f"{_f(row['worst_position_mm'], '.3f')} | {_f(row['mean_orientation_mrad'], '.3f')} "
+            f"| {_f(row['mean_eps_x'], '.4f')} | {_f(row['mean_effort'], '.4g')} |")
+
+
 def format_heldout(tables: dict) -> str:
-    """The held-out tables (``compare(...)["heldout"]``) as markdown."""
+    """The held-out tables (``compare(...)["heldout"]``) as markdown. The pose error (position
+    and 0.1 m/rad x orientation) is what tuning minimises; ε_x is shown for reference only, as
+    its scale moves with each gain set's own kappa."""
     lines = []
     for group, table in tables.items():
         n = next(iter(table.values()))["conditions"]
-        lines += [f"**{group}** ({n} conditions; RMS and effort over the completed runs)", "",
-                  "| gains | success | mean RMS ‖ε_x‖ | worst RMS ‖ε_x‖ | mean effort "
-                  "(N² m² s) |", "|---|---|---|---|---|"]
-        for label, row in table.items():
-            def f(x, fmt):
-                return "-" if x is None else format(x, fmt)
-            lines.append(f"| {label} | {row['success_rate']:.0%} | {f(row['mean_rms'], '.4f')} "
-                         f"| {f(row['worst_rms'], '.4f')} | {f(row['mean_effort'], '.4g')} |")
+        lines += [f"**{group}** ({n} conditions; errors and effort over the completed runs)", "",
+                  *HELDOUT_HEADER]
+        lines += [heldout_line(label, row) for label, row in table.items()]
         lines.append("")
     return "\n".join(lines)
 
@@ -195,17 +219,15 @@ def format_summary(study: dict, pareto_rows: list | None = None) -> str:
     lines += ["", "## Held out", "", format_heldout(study["heldout"])]
     if pareto_rows:
         lines += ["## Error-effort trade-off", "",
-                  "| effort weight | success | mean RMS ‖ε_x‖ | mean effort (N² m² s) |",
-                  "|---|---|---|---|"]
+                  "| effort weight | success | mean RMS pose error (mm) | mean effort "
+                  "(N² m² s) |", "|---|---|---|---|"]
         start = pareto_rows[0]["initial"]
-        lines.append(f"| paper gains | {start['success_rate']:.0%} | {start['mean_rms']:.4f} | "
-                     f"{start['mean_effort']:.4g} |")
+        lines.append(f"| paper gains | {start['success_rate']:.0%} | "
+                     f"{_f(start['mean_error_mm'], '.3f')} | {_f(start['mean_effort'], '.4g')} |")
         for row in pareto_rows:
             t = row["tuned"]
-            rms = "-" if t["mean_rms"] is None else f"{t['mean_rms']:.4f}"
-            effort = "-" if t["mean_effort"] is None else f"{t['mean_effort']:.4g}"
-            lines.append(f"| {row['effort_weight']:g} | {t['success_rate']:.0%} | {rms} | "
-                         f"{effort} |")
+            lines.append(f"| {row['effort_weight']:g} | {t['success_rate']:.0%} | "
+                         f"{_f(t['mean_error_mm'], '.3f')} | {_f(t['mean_effort'], '.4g')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -222,10 +244,13 @@ def result_doc(res: TuneResult, backward_cost: float) -> dict:
             **{k: np.asarray(v).tolist() for k, v in res.trace.items()}}
 
 
-def write_study(out, study: dict, *, pareto_rows: list | None = None, dpi: int = 90) -> list:
+def write_study(out, study: dict, *, pareto_rows: list | None = None, dpi: int = 90,
+                full_scenario=None, meta: dict | None = None) -> list:
     """Write a :func:`compare` result (and optionally :func:`pareto` rows) to ``out``:
-    tuned.json (gradient), tuned_cma.json, tuned_scenario.json, heldout.md, heldout.json,
-    cost.png, and pareto.json/pareto.png. Returns the paths written."""
+    tuned.json (gradient; with ``meta``'s entries, e.g. the scenario's name), tuned_cma.json,
+    tuned_scenario.json (the tuned gains on ``full_scenario``, e.g. the untruncated horizon;
+    default the tuned scenario itself), heldout.md, heldout.json, cost.png, and
+    pareto.json/pareto.png. Returns the paths written."""
     from . import plots
 
     out = Path(out)
@@ -237,9 +262,12 @@ def write_study(out, study: dict, *, pareto_rows: list | None = None, dpi: int =
         (out / name).write_text(text)
         written.append(out / name)
 
-    put("tuned.json", json.dumps({**result_doc(study["gradient"], r), "timing": study["timing"],
+    put("tuned.json", json.dumps({**(meta or {}), **result_doc(study["gradient"], r),
+                                  "timing": study["timing"],
                                   "equal_budget": study["equal_budget"]}, indent=1))
-    put("tuned_scenario.json", json.dumps(study["gradient"].scenario.to_dict(), indent=1))
+    tuned = study["gradient"].scenario if full_scenario is None else \
+        full_scenario.with_gains(study["gradient"].gains())
+    put("tuned_scenario.json", json.dumps(tuned.to_dict(), indent=1))
     if study["cma"] is not None:
         put("tuned_cma.json", json.dumps(result_doc(study["cma"], r), indent=1))
     put("heldout.json", json.dumps(study["heldout"], indent=1))
@@ -285,3 +313,340 @@ def load_study(out) -> tuple[dict, list | None]:
     if (out / "pareto.json").exists():
         rows = json.loads((out / "pareto.json").read_text())
     return study, rows
+
+
+# --------------------------------------------------------------------------- replicated study
+
+
+def random_starts(objective: RobustObjective, seeds, spread: float) -> dict:
+    """``{path: (R, ...)}`` starting log-gains, one per seed: seed 0 is the initial gains, any
+    other seed s a draw theta0 + spread N(0, I) (key s), projected into the bounds."""
+    theta0 = objective.theta0()
+    starts = []
+    for s in seeds:
+        if int(s) == 0:
+            starts.append(theta0)
+            continue
+        keys = jax.random.split(jax.random.PRNGKey(int(s)), len(theta0))
+        starts.append({p: v + spread * jax.random.normal(k, v.shape, v.dtype)
+                       for k, (p, v) in zip(keys, theta0.items(), strict=True)})
+    stacked = jax.tree_util.tree_map(lambda *xs: jax.numpy.stack(xs), *starts)
+    return objective.clip(stacked)
+
+
+def _stack_draws(draws: list, repeat: int) -> dict:
+    """``{path: (D repeat, B)}``: each training draw repeated ``repeat`` times (draw-major)."""
+    return {p: np.repeat(np.stack([np.asarray(d[p], float) for d in draws]), repeat, axis=0)
+            for p in draws[0]}
+
+
+def batched_backward_cost(objective: RobustObjective, gradient: list, trains: dict,
+                          repeats: int = 2) -> dict:
+    """The price of a backward step in forward steps at the batch the runs really used: the
+    measured time of one batched value_and_grad of the R ``gradient`` runs (their wall time over
+    their evaluations) over that of one batched forward evaluation at the same R x B."""
+    n_runs = len(gradient)
+    theta = {p: jax.numpy.stack([np.log(r.params[p][-1]) for r in gradient])
+             for p in gradient[0].params}
+    t0 = time.perf_counter()
+    forward = jax.jit(jax.vmap(objective.cost)).lower(theta, trains).compile()
+    compile_s = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(forward(theta, trains))
+        best = min(best, time.perf_counter() - t0)
+    per_gradient = gradient[0].seconds * n_runs / len(gradient[0].cost)
+    return {"forward_s": best, "gradient_s": per_gradient, "forward_compile_s": compile_s,
+            "gradient_compile_s": gradient[0].compile_seconds, "runs": n_runs,
+            "backward_cost": max(per_gradient / best - 1.0, 0.0)}
+
+
+def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(0, 1, 2),
+              steps: int = 30, learning_rate: float = 0.1, sigma: float = 0.3,
+              population: int | None = None, start_spread: float = 0.3,
+              backward_cost: float | None = None, cma_budget_factor: float = 1.0,
+              heldout_engine: str = "fast", reject: float | None = None, cma: bool = True,
+              progress=None) -> dict:
+    """Gradient descent and CMA-ES on every training draw x seed, at an equal budget, all runs
+    of a method batched into one compiled call; each tuned gain set judged on ``heldout``.
+
+    Args:
+        objective: the training cost; its own conditions are not used, ``draws`` replace them.
+        draws: training draws, each ``{path: (B,) values}`` on the objective's condition paths.
+        heldout: ``{group: {path: (N,) values}}`` held-out sets, each checked disjoint from
+            every draw.
+        seeds: per draw, one run of each method per seed: CMA-ES samples with it; gradient
+            descent starts from :func:`random_starts` (seed 0: the initial gains).
+        steps, learning_rate: the gradient's updates and peak step (its budget sets CMA-ES's).
+        sigma, population: CMA-ES's initial step and population (default Hansen's).
+        start_spread: spread of the gradient's random starts (log space).
+        backward_cost: the price of a backward step in forward steps; default: measured on
+            these runs (:func:`batched_backward_cost`).
+        cma_budget_factor: CMA-ES's budget as a multiple of the gradient's.
+        reject: the gradient's step rejection (:func:`~jaxbiman.tuning.descend_runs`).
+        cma: False runs gradient descent alone (e.g. a variant, beside an earlier study's
+            CMA-ES runs on the same draws, seeds and ``backward_cost``).
+
+    Returns ``{"runs": [one dict per run: method, draw, seed, train_cost, budget, seconds,
+    gains, heldout {group: heldout_row}], "paper": {group: heldout_row}, "settings": ...,
+    "results": {method: [TuneResult]}}``.
+    """
+    from .cmaes import default_population, generations_for_budget, tune_cma_runs
+
+    say = progress or (lambda _: None)
+    for d in draws:
+        for conditions in heldout.values():
+            check_disjoint(objective.base, d, conditions)
+    seeds = [int(s) for s in seeds]
+    trains = _stack_draws(draws, len(seeds))
+    run_seeds = np.tile(seeds, len(draws))
+    n_runs = len(run_seeds)
+    say(f"gradient descent: {n_runs} runs ({len(draws)} draws x {len(seeds)} seeds), "
+        f"{steps} updates, peak step {learning_rate:g}")
+    gradient = descend_runs(objective, steps=steps, learning_rates=[learning_rate] * n_runs,
+                            starts=random_starts(objective, run_seeds, start_spread),
+                            trains=trains, reject=reject, progress=progress)
+    timing = {"backward_cost": float(backward_cost)} if backward_cost is not None else \
+        batched_backward_cost(objective, gradient, trains)
+    backward_cost = timing["backward_cost"]
+    say(f"a backward step costs {backward_cost:.2f} forward steps")
+    budget = float(gradient[0].budget(backward_cost)[-1])
+    dims = sum(np.size(v) for v in objective.theta0().values())
+    population = population or default_population(dims)
+    generations = generations_for_budget(objective, cma_budget_factor * budget, population)
+    methods = {"gradient": gradient}
+    if cma:
+        say(f"CMA-ES: {n_runs} runs, {generations} generations of {population} (sigma "
+            f"{sigma:g}), {cma_budget_factor:g} x the gradient's budget of {budget:.3g} steps")
+        methods["cma-es"] = tune_cma_runs(objective, generations=generations,
+                                          population=population, sigmas=[sigma] * n_runs,
+                                          seeds=run_seeds, trains=trains, progress=progress)
+    runs, scenarios = [], {"paper gains": objective.base}
+    for method, results in methods.items():
+        for r, res in enumerate(results):
+            last = int(np.flatnonzero(res.budget(backward_cost) <= budget * (1 + 1e-9))[-1])
+            k = int(np.argmin(res.cost[: last + 1]))  # the best gain set within the budget
+            label = f"{method} draw {r // len(seeds)} seed {run_seeds[r]}"
+            gains = {p: v[k].tolist() for p, v in res.params.items()}
+            scenarios[label] = objective.base.with_gains(gains)
+            runs.append({"method": method, "draw": r // len(seeds), "seed": int(run_seeds[r]),
+                         "label": label, "train_cost": float(res.cost[k]),
+                         "initial_cost": float(res.cost[0]),
+                         "best_at": k, "final_cost": float(res.cost[last]),
+                         "budget": float(res.budget(backward_cost)[last]),
+                         "forward_steps": float(res.forward_steps[last]),
+                         "backward_steps": float(res.backward_steps[last]),
+                         "seconds": res.seconds * last / max(len(res.cost) - 1, 1),
+                         "gains": gains, "cost_history": res.cost.tolist(),
+                         "budget_history": res.budget(backward_cost).tolist(),
+                         **({"sigma_history": res.trace["sigma"].tolist()}
+                            if "sigma" in res.trace else {})})
+    tables = {}
+    for group, conditions in heldout.items():
+        say(f"held-out set {group!r}: {len(scenarios)} gain sets x "
+            f"{len(next(iter(conditions.values())))} conditions")
+        tables[group] = heldout_table(scenarios, conditions, engine=heldout_engine)
+    for run in runs:
+        run["heldout"] = {g: t[run["label"]] for g, t in tables.items()}
+    return {"runs": runs, "paper": {g: t["paper gains"] for g, t in tables.items()},
+            "settings": {"steps": steps, "learning_rate": learning_rate, "sigma": sigma,
+                         "population": population, "generations": generations,
+                         "start_spread": start_spread, "backward_cost": backward_cost,
+                         "budget": budget, "cma_budget_factor": cma_budget_factor,
+                         "draws": len(draws), "seeds": seeds, "reject": reject,
+                         "conditions": objective.conditions,
+                         "n_steps": objective.base.n_steps, "paths": list(objective.paths),
+                         "timing": timing},
+            "results": methods}
+
+
+def step_sizes(objective: RobustObjective, draw: dict, *, learning_rates, sigmas=(),
+               seeds=(0, 1, 2), steps: int = 30, population: int | None = None,
+               backward_cost: float | None = None, reject: float | None = None,
+               progress=None) -> dict:
+    """Each method's step size chosen on the training set alone: gradient descent from the
+    initial gains at each of ``learning_rates``, CMA-ES at each of ``sigmas`` x ``seeds``, on
+    one training ``draw``, at the gradient's budget. Returns ``{"gradient": {lr: best training
+    cost}, "cma-es": {sigma: [best cost per seed]}, "best_learning_rate", "best_sigma",
+    "gradient_history": {lr: every iterate's cost}}``
+    (CMA-ES's best by the mean over seeds). Its runs are not counted in the study's budgets."""
+    from .cmaes import default_population, generations_for_budget, tune_cma_runs
+
+    trains1 = _stack_draws([draw], len(learning_rates))
+    gradient = descend_runs(objective, steps=steps, learning_rates=list(learning_rates),
+                            trains=trains1, reject=reject, progress=progress)
+    timing = {"backward_cost": float(backward_cost)} if backward_cost is not None else \
+        batched_backward_cost(objective, gradient, {p: jax.numpy.asarray(v)
+                                                    for p, v in trains1.items()})
+    budget = float(gradient[0].budget(timing["backward_cost"])[-1])
+    dims = sum(np.size(v) for v in objective.theta0().values())
+    population = population or default_population(dims)
+    generations = generations_for_budget(objective, budget, population)
+    run_sigmas = np.repeat(np.asarray(sigmas, float), len(seeds))
+    cma = tune_cma_runs(objective, generations=generations, population=population,
+                        sigmas=run_sigmas, seeds=np.tile(seeds, len(sigmas)),
+                        trains=_stack_draws([draw], len(run_sigmas)),
+                        progress=progress) if len(sigmas) else []
+    by_lr = {float(lr): float(np.min(res.cost))  # each method's best gain set, as in replicate
+             for lr, res in zip(learning_rates, gradient, strict=True)}
+    by_sigma = {float(sg): [float(np.min(res.cost)) for res in cma[i * len(seeds):
+                                                                (i + 1) * len(seeds)]]
+                for i, sg in enumerate(sigmas)}
+    return {"gradient": by_lr, "cma-es": by_sigma, "budget": budget, "timing": timing,
+            "gradient_history": {float(lr): res.cost.tolist()
+                                 for lr, res in zip(learning_rates, gradient, strict=True)},
+            "generations": generations, "population": population,
+            "best_learning_rate": min(by_lr, key=by_lr.get), "reject": reject,
+            "best_sigma": min(by_sigma, key=lambda k: np.mean(by_sigma[k])) if by_sigma else None,
+            "sigma_trace": {float(sg): [np.asarray(res.trace["sigma"]).tolist()
+                                        for res in cma[i * len(seeds):(i + 1) * len(seeds)]]
+                            for i, sg in enumerate(sigmas)}}
+
+
+def _spread(values) -> str:
+    values = [v for v in values if v is not None]
+    if not values:
+        return "-"
+    v = np.asarray(values, float)
+    return f"{v.mean():.3g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.2g}"
+
+
+def aggregate(study: dict) -> dict:
+    """Per method, mean and sample standard deviation over its runs of the training cost, the
+    budget, and each held-out group's success rate, mean / worst pose and position error (mm)
+    and mean effort: ``{method: {column: (mean, std, n)}}`` with columns ``train_cost``,
+    ``budget``, ``seconds`` and ``{group}/{heldout column}``."""
+    out = {}
+    for method in dict.fromkeys(r["method"] for r in study["runs"]):
+        runs = [r for r in study["runs"] if r["method"] == method]
+        cols = {"train_cost": [r["train_cost"] for r in runs],
+                "budget": [r["budget"] for r in runs], "seconds": [r["seconds"] for r in runs]}
+        for group in runs[0]["heldout"]:
+            for key in ("success_rate", "mean_error_mm", "worst_error_mm", "mean_position_mm",
+                        "worst_position_mm", "mean_orientation_mrad", "mean_eps_x",
+                        "mean_effort"):
+                cols[f"{group}/{key}"] = [r["heldout"][group][key] for r in runs]
+        out[method] = {k: (float(np.mean([x for x in v if x is not None]))
+                           if any(x is not None for x in v) else None,
+                           float(np.std([x for x in v if x is not None], ddof=1))
+                           if sum(x is not None for x in v) > 1 else 0.0, len(v))
+                       for k, v in cols.items()}
+    return out
+
+
+def format_replicated(study: dict, title: str = "") -> str:
+    """A :func:`replicate` result as markdown: the set-up, training cost and budget per method
+    (mean ± sample standard deviation over draws x seeds), and per held-out group the paper
+    gains against each method's spread; then every run's own row."""
+    st = study["settings"]
+    runs = study["runs"]
+
+    def describe(method, s):
+        if method.lower().startswith("cma"):
+            return (f"{method}: {s['generations']} generations of {s['population']}, sigma "
+                    f"{s['sigma']:g}, {s['cma_budget_factor']:g} x the gradient's budget")
+        rej = (f", an iterate {s['reject']:.0%} above the run's best rejected (back to the best, "
+               f"half the step)" if s.get("reject") is not None else "")
+        return (f"{method}: {s['steps']} updates, peak step {s['learning_rate']:g}{rej}, "
+                f"starting at the paper gains (seed 0) or {s['start_spread']:g}-spread random "
+                f"starts")
+
+    parts = st.get("parts") or {m: st for m in dict.fromkeys(r["method"] for r in runs)}
+    lines = [f"## {title}" if title else "", "",
+             f"Tuned: {', '.join(st['paths'])}; {st['draws']} training draws x seeds "
+             f"{st['seeds']} per method, {st['conditions']} conditions x {st['n_steps']} steps "
+             f"each. " + "; ".join(describe(m, s) for m, s in parts.items())
+             + f". A backward step counts as {st['backward_cost']:.2f} forward steps. Each "
+             "run's result is its best gain set within the budget (CMA-ES: best candidate; "
+             "gradient: best iterate). Mean ± sample standard deviation over the runs.", "",
+             "| method | runs | budget (forward-step equivalents) | forward steps | backward "
+             "steps | training cost | wall time per run (s; its share of the batched call) |",
+             "|---|---|---|---|---|---|---|"]
+    start = {r["draw"]: r["initial_cost"] for r in runs if r["seed"] == 0}  # per draw
+    lines.append(f"| paper gains | - | - | - | - | {_spread(list(start.values()))} | - |")
+    for method in dict.fromkeys(r["method"] for r in runs):
+        rs = [r for r in runs if r["method"] == method]
+        lines.append(f"| {method} | {len(rs)} | {_spread([r['budget'] for r in rs])} | "
+                     f"{rs[0]['forward_steps']:.3g} | {rs[0]['backward_steps']:.3g} | "
+                     f"{_spread([r['train_cost'] for r in rs])} | "
+                     f"{_spread([r['seconds'] for r in rs])} |")
+    for group, paper in study["paper"].items():
+        lines += ["", f"**Held out: {group}** ({paper['conditions']} conditions; errors and "
+                  "effort over the completed runs, then mean ± std over the tuning runs)", "",
+                  "| gains | success | mean RMS pose error (mm) | worst (mm) | mean RMS position "
+                  "error (mm) | worst (mm) | mean RMS ‖ε_x‖ (own κ) | mean effort (N² m² s) |",
+                  "|---|---|---|---|---|---|---|---|",
+                  f"| paper gains | {paper['success_rate']:.0%} | "
+                  f"{_f(paper['mean_error_mm'], '.3f')} | {_f(paper['worst_error_mm'], '.3f')} | "
+                  f"{_f(paper['mean_position_mm'], '.3f')} | "
+                  f"{_f(paper['worst_position_mm'], '.3f')} | {_f(paper['mean_eps_x'], '.4f')} | "
+                  f"{_f(paper['mean_effort'], '.4g')} |"]
+        for method in dict.fromkeys(r["method"] for r in runs):
+            rows = [r["heldout"][group] for r in runs if r["method"] == method]
+            cell = lambda k, rows=rows: _spread([row[k] for row in rows])  # noqa: E731
+            rates = [r["success_rate"] for r in rows]
+            lines.append(f"| {method} | {np.mean(rates):.0%} (worst run {min(rates):.0%}) | "
+                         f"{cell('mean_error_mm')} | {cell('worst_error_mm')} | "
+                         f"{cell('mean_position_mm')} | {cell('worst_position_mm')} | "
+                         f"{cell('mean_eps_x')} | {cell('mean_effort')} |")
+    bounds = all("on_bounds" in r for r in runs)
+    n_gains = sum(np.size(v) for v in runs[0]["gains"].values())
+    lines += ["", "Every run (training cost of its best gain set within the budget; held-out "
+              "mean / worst pose error in mm" + (f"; how many of the {n_gains} tuned gains sit "
+                                                  "on the box bounds" if bounds else "") + "):",
+              "", "| run | training cost | " + " | ".join(study["paper"])
+              + (" | on the bounds |" if bounds else " |"),
+              "|---|---|" + "---|" * (len(study["paper"]) + bounds)]
+    for r in runs:
+        cells = " | ".join(f"{_f(h['mean_error_mm'], '.3f')} / {_f(h['worst_error_mm'], '.3f')}"
+                           for h in r["heldout"].values())
+        extra = f" | {r['on_bounds']}" if bounds else ""
+        lines.append(f"| {r['label']} | {r['train_cost']:.4f} | {cells}{extra} |")
+    return "\n".join(lines) + "\n"
+
+
+def gradient_check(objective: RobustObjective, theta: dict | None = None, *,
+                   steps=(1e-1, 1e-2, 1e-3, 1e-4), profile=None) -> dict:
+    """The gradient's quality over the objective's whole horizon: along the unit descent
+    direction d = -g / ||g|| at ``theta`` (default the initial gains), the autodiff slope g.d
+    against central differences (f(theta + h d) - f(theta - h d)) / 2h for each h in ``steps``,
+    and the cost profile f(theta + t d) for t in ``profile`` (log-space distances, default 21
+    points on [-1, 1]; a rough
+    landscape shows as a profile whose local slopes disagree with g.d). All points are one
+    batched evaluation. Returns ``{"slope_ad", "slope_fd": {h: ...}, "profile_t",
+    "profile_cost", "gradient_norm"}``."""
+    theta = objective.theta0() if theta is None else theta
+    profile = np.linspace(-1.0, 1.0, 21) if profile is None else profile
+    value, grad = jax.jit(jax.value_and_grad(objective))(theta)
+    flat_g, unravel = jax.flatten_util.ravel_pytree(grad)
+    norm = float(np.linalg.norm(np.asarray(flat_g)))
+    d = -np.asarray(flat_g) / norm
+    flat0 = np.asarray(jax.flatten_util.ravel_pytree(theta)[0])
+    steps = np.asarray(steps, float)
+    ts = np.concatenate([steps, -steps, np.asarray(profile, float)])
+    points = jax.vmap(unravel)(jax.numpy.asarray(flat0[None] + ts[:, None] * d[None]))
+    costs = np.asarray(jax.jit(objective.population)(points))
+    n = len(steps)
+    fd = (costs[:n] - costs[n:2 * n]) / (2 * steps)
+    return {"cost": float(value), "gradient_norm": norm, "slope_ad": -norm,
+            "slope_fd": {float(h): float(s) for h, s in zip(steps, fd, strict=True)},
+            "profile_t": ts[2 * n:].tolist(), "profile_cost": costs[2 * n:].tolist()}
+
+
+def merge_studies(parts: list) -> dict:
+    """One :func:`replicate` document from several on the same draws, seeds, held-out sets and
+    budget (e.g. a gradient variant run beside an earlier study's CMA-ES): ``parts`` is a list
+    of ``(study, {method: new label})`` (methods left out of the map keep their name). The
+    first study's ``paper`` rows and settings are kept, every part's own settings under
+    ``settings["parts"]``, by their new labels."""
+    runs, own = [], {}
+    for study, rename in parts:
+        for r in study["runs"]:
+            method = rename.get(r["method"], r["method"])
+            own[method] = study["settings"]
+            runs.append({**r, "method": method,
+                         "label": r["label"].replace(r["method"], method, 1)})
+    first = parts[0][0]
+    return {"runs": runs, "paper": first["paper"], "settings": {**first["settings"],
+                                                                "parts": own}}

@@ -1,6 +1,6 @@
 """Sensitivity of tracking error and effort to every gain at the paper's values (Sec. V).
 
-d(RMS ||eps_x||)/d log(gain) and d(effort)/d log(gain) for every entry of every gain of the
+d(RMS pose error)/d log(gain) and d(effort)/d log(gain) for every entry of every gain of the
 hybrid controller, by autodiff through the 4.8 s rollout, each checked against central finite
 differences; writes sensitivity.md (a table) and sensitivity.json.
 """
@@ -29,18 +29,19 @@ def main(argv=None):
     sc = jb.paper_scenario(a.scenario, **({"n_steps": 200} if a.quick else {}))
     paths = [g for g in jb.tuning.GAINS if float(jax.numpy.min(jb.scenarios.get_path(sc, g))) > 0]
     rows = sensitivity(sc, paths)
-    worst = max(abs(r["d_rms"] - r["fd_rms"]) / max(abs(r["fd_rms"]), 1e-12) for r in rows
-                if abs(r["fd_rms"]) > 1e-9)
+    worst = max(abs(r["d_error"] - r["fd_error"]) / max(abs(r["fd_error"]), 1e-12) for r in rows
+                if abs(r["fd_error"]) > 1e-12)
     lines = [f"# Sensitivity at the paper's gains: {a.scenario}, {sc.n_steps} control steps", "",
-             "Per entry of each gain: d(RMS ||eps_x||, mean of the hands) / d log(gain) and "
+             "Per entry of each gain: d(RMS pose error, m, mean of the hands: position and "
+             "0.1 m/rad x orientation, a measure no gain redefines) / d log(gain) and "
              "d(effort, both arms, N^2 m^2 s) / d log(gain); autodiff (AD) through the rollout "
              f"and central finite differences (FD). Largest relative AD-FD difference in the "
-             f"RMS column: {worst:.1e}.", "",
-             "| gain | entry | value | d RMS (AD) | d RMS (FD) | d effort (AD) | d effort (FD) |",
-             "|---|---|---|---|---|---|---|"]
+             f"error column: {worst:.1e}.", "",
+             "| gain | entry | value | d error (AD) | d error (FD) | d effort (AD) | "
+             "d effort (FD) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['path']} | {r['index'] or '-'} | {r['value']:g} | {r['d_rms']:.3e} | "
-                     f"{r['fd_rms']:.3e} | {r['d_effort']:.3e} | {r['fd_effort']:.3e} |")
+        lines.append(f"| {r['path']} | {r['index'] or '-'} | {r['value']:g} | {r['d_error']:.3e} | "
+                     f"{r['fd_error']:.3e} | {r['d_effort']:.3e} | {r['fd_effort']:.3e} |")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "sensitivity.md").write_text("\n".join(lines) + "\n")

@@ -30,11 +30,13 @@ def cost_fn(objective):
 
 def test_batched_cost_gradient_matches_central_differences(objective, cost_fn):
     """d(batch cost)/d log(gain), vmap inside value_and_grad, against central differences in
-    float64 (step 1e-5 in log space), for all 7 scalar gains: to 1e-6 relative."""
+    float64 (step 1e-5 in log space), for all 7 scalar gains: to 1e-6 relative (or 1e-6 of the
+    largest entry, for entries near zero)."""
     theta = objective.theta0()
     value, grad = jax.jit(jax.value_and_grad(objective))(theta)
     assert float(value) == pytest.approx(float(cost_fn(theta)), rel=1e-13)
     h = 1e-5
+    scale = max(float(np.max(np.abs(g))) for g in grad.values())
     checked = 0
     for p in PATHS:
         for index in np.ndindex(np.shape(theta[p])):
@@ -42,7 +44,7 @@ def test_batched_cost_gradient_matches_central_differences(objective, cost_fn):
             fd = (float(cost_fn({**theta, p: theta[p] + bump}))
                   - float(cost_fn({**theta, p: theta[p] - bump}))) / (2 * h)
             ad = float(np.asarray(grad[p])[index])
-            assert ad == pytest.approx(fd, rel=1e-6, abs=1e-10), (p, index)
+            assert ad == pytest.approx(fd, rel=1e-6, abs=1e-6 * scale), (p, index)
             checked += 1
     assert checked == 7 and any(float(np.max(np.abs(g))) > 1e-4 for g in grad.values())
 
@@ -101,7 +103,7 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     out = tmp_path / "tune"
     args = ["tune", "--param", "controller.kappa", "--param", "controller.task.q_force",
             "--train", "push.amplitude=10:100,n=2", "--heldout",
-            "push.amplitude=100:150,n=2,seed=1", "--steps", "1", "--steps-horizon", "30",
+            "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "30",
             "--compare", "cma", "--population", "2", "--out", str(out)]
     assert cli.main(args) == 0
     printed = json.loads(capsys.readouterr().out)
@@ -124,7 +126,123 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     capsys.readouterr()
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["tune", "--param", "controller.kappa", "--train", "push.amplitude=10:100,n=2",
-                  "--heldout", "push.amplitude=10:100,n=2", "--steps", "1",
+                  "--heldout", "push.amplitude=10:100,n=2", "--updates", "1",
                   "--steps-horizon", "10", "--out", str(tmp_path / "bad")])
     assert exit_info.value.code == 2
     assert "overlap" in capsys.readouterr().err
+
+
+def test_tuning_error_of_a_trajectory_does_not_depend_on_kappa():
+    """Issue 17: the tuning cost's tracking term is the pose error, so re-reading one fixed
+    trajectory with another kappa (eps_x = de_x/dt + kappa e_x recomputed) leaves the tuning
+    error and the whole robust cost unchanged, while RMS ||eps_x|| changes with kappa."""
+    from jaxbiman import metrics, simulate
+
+    sc = jb.paper_scenario("hybrid_external", n_steps=80)
+    log = simulate.rollout(sc, engine="reference")
+    kappa = float(sc.controller.kappa)
+    ed_x = log.eps_x - kappa * log.e_x
+    summaries = [metrics.summarise(log._replace(eps_x=ed_x + k * log.e_x))
+                 for k in (kappa, 3.0 * kappa, kappa / 4.0)]
+    eps = [float(np.mean(s.rms_tracking_error)) for s in summaries]
+    assert eps[1] > 1.5 * eps[0] and eps[2] < eps[0]  # the kappa-dependent measure moves
+    for s in summaries[1:]:
+        np.testing.assert_array_equal(np.asarray(s.rms_pose_error_m),
+                                      np.asarray(summaries[0].rms_pose_error_m))
+        assert float(tuning.tracking_cost(s)) == float(tuning.tracking_cost(summaries[0]))
+        assert float(tuning.robust_cost(s, sc)) == float(tuning.robust_cost(summaries[0], sc))
+    # the pose error is RMS ||[x - x*; w e_R]||, from the log directly
+    w = metrics.ORIENTATION_WEIGHT
+    pose = np.sqrt(np.mean(np.sum(np.asarray(log.e_x[:, :, :3]) ** 2, -1)
+                           + w**2 * np.sum(np.asarray(log.e_x[:, :, 3:]) ** 2, -1), axis=0))
+    np.testing.assert_allclose(np.asarray(summaries[0].rms_pose_error_m), pose, rtol=1e-12)
+    assert float(tuning.tracking_cost(summaries[0])) == pytest.approx(1e3 * pose.mean())
+
+
+def test_batched_runs_equal_separate_runs(objective):
+    """descend_runs: R runs in one compiled call, each with its own learning rate, start and
+    training draw, equal R separate descents (own Adam state and gradient clip per run)."""
+    draw = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3, seed=4)
+    trains = {p: np.stack([objective.train[p], draw[p]]) for p in objective.train}
+    starts = tuning_study.random_starts(objective, [0, 7], 0.2)
+    runs = tuning.descend_runs(objective, steps=2, learning_rates=[0.05, 0.2], starts=starts,
+                               trains=trains)
+    assert not np.allclose(starts["controller.kappa"][0], starts["controller.kappa"][1])
+    for r, lr in enumerate((0.05, 0.2)):
+        obj = tuning.RobustObjective(objective.base, PATHS, {p: v[r] for p, v in trains.items()})
+        alone = tuning.descend_runs(obj, steps=2, learning_rates=[lr],
+                                    starts={p: v[r:r + 1] for p, v in starts.items()})[0]
+        np.testing.assert_allclose(runs[r].cost, alone.cost, rtol=1e-10)
+        for p in PATHS:
+            np.testing.assert_allclose(runs[r].params[p], alone.params[p], rtol=1e-10)
+    assert runs[0].cost[-1] != runs[1].cost[-1]
+
+
+def test_cma_es_tells_what_it_evaluated_and_caps_its_step(objective, cost_fn):
+    """Issue 17: candidates are projected into the box, evaluated and told there (so every
+    recorded gain set is inside the box), the step size never exceeds the cap (a quarter of
+    the box width by default), and batched runs equal separate ones seed by seed."""
+    pytest.importorskip("evosax")
+    from jaxbiman import cmaes
+
+    base = objective.base
+    bounds = {p: (np.asarray(get_path(base, p)) / 1.5, np.asarray(get_path(base, p)) * 1.5)
+              for p in PATHS}
+    boxed = tuning.RobustObjective(base, PATHS, objective.train, bounds=bounds)
+    runs = cmaes.tune_cma_runs(boxed, generations=3, population=4, sigmas=[2.0, 2.0],
+                               seeds=[0, 1])
+    cap = 2 * np.log(1.5) / 4
+    for res in runs:
+        assert np.all(res.trace["sigma"] <= cap + 1e-12)
+        for p, (lo, hi) in bounds.items():
+            assert np.all(res.params[p] >= lo * (1 - 1e-12))
+            assert np.all(res.params[p] <= hi * (1 + 1e-12))
+    alone = cmaes.tune_cma(boxed, generations=3, population=4, sigma=2.0, seed=1)
+    np.testing.assert_allclose(runs[1].cost, alone.cost, rtol=1e-10)
+    assert not np.allclose(runs[0].cost, runs[1].cost)
+    assert cmaes.default_population(19) == 12
+    with pytest.raises(ValueError, match="sigma_max"):
+        cmaes.tune_cma(boxed, generations=1, population=4, sigma_max=0.0)
+
+
+def test_heldout_table_batches_scenarios_and_reports_kappa_free_errors(objective):
+    """heldout_table evaluates every scenario x condition in one call; its numbers are those
+    of separate evaluations, and it reports pose and position errors beside eps_x."""
+    from jaxbiman import simulate
+
+    base = objective.base
+    other = base.with_gains({"controller.kappa": 35.0})
+    held = {"push.amplitude": np.array([30.0, 70.0]), "push.frequency": np.array([1.0, 3.0])}
+    table = tuning.heldout_table({"paper": base, "kappa 35": other}, held, engine="reference")
+    for label, sc in (("paper", base), ("kappa 35", other)):
+        alone = [simulate.evaluate(sc.replace(push__amplitude=a, push__frequency=f),
+                                   engine="reference")
+                 for a, f in zip(held["push.amplitude"], held["push.frequency"], strict=True)]
+        errors = [1e3 * float(np.mean(s.rms_pose_error_m)) for s in alone]
+        row = table[label]
+        assert set(tuning.HELDOUT_COLUMNS) <= set(row)
+        assert row["mean_error_mm"] == pytest.approx(np.mean(errors), rel=1e-10)
+        assert row["worst_error_mm"] == pytest.approx(np.max(errors), rel=1e-10)
+        eps = [float(np.mean(s.rms_tracking_error)) for s in alone]
+        assert row["mean_eps_x"] == pytest.approx(np.mean(eps), rel=1e-10)
+    assert "pose error" in tuning_study.format_heldout({"held": table})
+
+
+def test_step_rejection_goes_back_to_the_best_iterate_with_half_the_step(objective):
+    """descend_runs(reject=...): an iterate costlier than the run's best (here: any increase)
+    is undone, the run restarts from its best iterate with half the step, and the returned
+    gains are the best iterate's. The step is far too large on purpose."""
+    res = tuning.descend_runs(objective, steps=6, learning_rates=[8.0], reject=0.0)[0]
+    rejected, lr = res.trace["rejected"], res.trace["learning_rate"]
+    assert rejected.any() and res.method == "adam+reject"
+    for i in np.flatnonzero(rejected):
+        assert res.cost[i] > np.min(res.cost[:i])
+        if i + 1 < len(lr):
+            assert lr[i + 1] == pytest.approx(lr[i] / 2)
+    k = int(np.argmin(res.cost))
+    for p in PATHS:
+        np.testing.assert_allclose(np.asarray(get_path(res.scenario, p)), res.params[p][k],
+                                   rtol=1e-12)
+    plain = tuning.descend_runs(objective, steps=6, learning_rates=[8.0])[0]
+    assert plain.method == "adam" and not plain.trace["rejected"].any()
+    np.testing.assert_allclose(plain.cost[:2], res.cost[:2], rtol=1e-12)  # same first step
