@@ -136,18 +136,47 @@ def _read_json(path, flag: str = "--scenario-file") -> dict:
         raise ValueError(f"{flag} {path}: not JSON ({err})") from None
 
 
+#: the paper scenario each command starts from when neither --scenario nor --gains says
+DEFAULT_SCENARIO = {"sweep": "task_space", "tune": "hybrid_external"}
+
+
+def _gains_doc(args):
+    """The ``--gains`` JSON document (None without the flag)."""
+    gains = getattr(args, "gains", None)
+    return _read_json(gains, "--gains") if gains else None
+
+
+def _resolve_scenario(args, doc) -> None:
+    """Set ``args.scenario``: as given; else the scenario ``--gains`` was tuned on (a
+    ``tuned.json`` records it); else the command's default. Gains tuned on one paper scenario
+    are refused on another, which would run another controller with them."""
+    from .scenarios import PAPER_SCENARIOS
+
+    tuned_on = doc.get("scenario") if isinstance(doc, dict) else None
+    tuned_on = tuned_on if tuned_on in PAPER_SCENARIOS else None  # a file's base is not named
+    if args.scenario is None:
+        args.scenario = tuned_on if tuned_on and not args.scenario_file else \
+            DEFAULT_SCENARIO[args.command]
+    elif tuned_on and tuned_on != args.scenario and not args.scenario_file:
+        raise UsageError(f"--gains {args.gains} was tuned on scenario {tuned_on!r}, not "
+                         f"--scenario {args.scenario!r}; drop --scenario to use {tuned_on!r}, "
+                         f"or pass a {{path: value}} JSON of the gains to apply them elsewhere")
+
+
 def _base_scenario(args, **overrides):
     """The study's starting scenario: ``--scenario-file`` (a ``Scenario.to_dict`` JSON), else
-    the paper scenario ``--scenario``; then ``overrides``."""
+    the paper scenario ``--scenario`` (default: the one ``--gains`` was tuned on); then
+    ``overrides``, then the ``--gains``."""
     from .scenarios import Scenario, paper_scenario
 
+    doc = _gains_doc(args)
+    _resolve_scenario(args, doc)
     if args.scenario_file:
         sc = Scenario.from_dict(_read_json(args.scenario_file))
         sc = sc.replace(**overrides) if overrides else sc
     else:
         sc = paper_scenario(args.scenario, **overrides)
-    gains = getattr(args, "gains", None)
-    return sc.with_gains(_read_json(gains, "--gains")) if gains else sc
+    return sc.with_gains(doc) if doc is not None else sc
 
 
 def _sweep(args) -> int:
@@ -238,23 +267,33 @@ def _tune(args) -> int:
     from . import plots, progress
     from .tuning import tune
 
+    if args.steps is not None:
+        print("jaxbiman tune: --steps is deprecated (here it meant gradient updates, elsewhere "
+              "control steps); use --updates", file=sys.stderr)
+        args.updates = args.steps
     overrides = {"n_steps": args.steps_horizon} if args.steps_horizon else {}
     base = _base_scenario(args, **overrides)
+    # the tuned gains on the full horizon: the tuning horizon is a fact about the tuning
+    # (recorded in tuned.json), not about the scenario a later sweep should run
+    full = _base_scenario(args) if overrides else base
     if args.train is not None:
-        return _tune_robust(args, base)
+        return _tune_robust(args, base, full)
     for flag in ("heldout", "compare", "cvar"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag} needs --train (the batch of conditions to tune over)")
-    res = tune(base, args.param, steps=args.steps, learning_rate=args.lr,
+    res = tune(base, args.param, steps=args.updates, learning_rate=args.lr,
                progress=progress.printer())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"scenario": args.scenario, "method": res.method, "gains": res.gains(),
-           "cost": res.cost.tolist(), "seconds": res.seconds,
+    doc = {"scenario": None if args.scenario_file else args.scenario,
+           "scenario_file": args.scenario_file, "method": res.method,
+           "gains": res.gains(), "cost": res.cost.tolist(), "seconds": res.seconds,
+           "tuning_n_steps": base.n_steps,
            "initial": {p: v[0].tolist() for p, v in res.params.items()}}
     # the gains, loadable back: Scenario.with_gains("out/tune/tuned.json") or sweep --gains
     (out / "tuned.json").write_text(json.dumps(doc, indent=1))
-    (out / "tuned_scenario.json").write_text(json.dumps(res.scenario.to_dict(), indent=1))
+    (out / "tuned_scenario.json").write_text(
+        json.dumps(full.with_gains(res.gains()).to_dict(), indent=1))
     fig, ax = plots.plt.subplots(figsize=(5, 3.5), constrained_layout=True)
     ax.plot(res.cost, "-o", ms=3)
     ax.set_xlabel("update")
@@ -266,7 +305,7 @@ def _tune(args) -> int:
     return 0
 
 
-def _tune_robust(args, base) -> int:
+def _tune_robust(args, base, full) -> int:
     import json
 
     from . import progress
@@ -278,12 +317,15 @@ def _tune_robust(args, base) -> int:
                                 effort_weight=args.effort_weight, engine=args.engine)
     heldout = {spec: conditions for conditions, spec in args.heldout or []}
     show = progress.printer()  # compare checks each held-out set against train first
-    study = compare(objective, heldout, steps=args.steps, learning_rate=args.lr,
+    study = compare(objective, heldout, steps=args.updates, learning_rate=args.lr,
                     cma=args.compare == "cma", cma_budget_factor=args.cma_budget,
                     population=args.population, sigma=args.sigma, seed=args.seed,
                     progress=show)
     show.close()
-    written = write_study(args.out, study)
+    written = write_study(args.out, study, full_scenario=full,
+                          meta={"scenario": None if args.scenario_file else args.scenario,
+                                "scenario_file": args.scenario_file,
+                                "tuning_n_steps": base.n_steps, "train": train_spec})
     print(json.dumps({"train": train_spec, "conditions": objective.conditions,
                       "initial_cost": float(study["gradient"].cost[0]),
                       "equal_budget": study["equal_budget"], "heldout": study["heldout"],
@@ -300,7 +342,7 @@ class _HELP(argparse.ArgumentDefaultsHelpFormatter):
     say what happens in words instead of '(default: None)'."""
 
     def _get_help_string(self, action):
-        if action.default in (None, False) or action.required:
+        if action.default is None or action.default is False or action.required:  # not 0
             return action.help
         return super()._get_help_string(action)
 
@@ -342,7 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "controller and the disturbances)")
     rep.add_argument("--readings", action="store_true",
                      help="also run the readings matrix: the claims under each reading of the "
-                          "paper's ambiguities (readings.md, readings.json; about a minute)")
+                          "paper's ambiguities (readings.md, readings.json; about 2.5 minutes "
+                          "more on 2 cores)")
     rep.set_defaults(func=_reproduce, parser=rep)
     from .scenarios import PAPER_SCENARIOS
 
@@ -351,8 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scenario-file", default=None, metavar="FILE",
                     help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
                          "scenario.json or tune's tuned_scenario.json) instead of --scenario")
-    sw.add_argument("--scenario", default="task_space", choices=PAPER_SCENARIOS,
-                    help="paper scenario to start from")
+    sw.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
+                    help="paper scenario to start from (default: the one --gains was tuned "
+                         "on, else task_space)")
     sw.add_argument("--gains", default=None, metavar="FILE",
                     help="set these gains first: a tune tuned.json (or {path: value} JSON)")
     sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
@@ -377,8 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--scenario-file", default=None, metavar="FILE",
                     help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
                          "scenario.json or tune's tuned_scenario.json) instead of --scenario")
-    tu.add_argument("--scenario", default="hybrid_external", choices=PAPER_SCENARIOS,
-                    help="paper scenario to start from")
+    tu.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
+                    help="paper scenario to start from (default: the one --gains was tuned "
+                         "on, else hybrid_external)")
     tu.add_argument("--gains", default=None, metavar="FILE",
                     help="set these gains first: a tune tuned.json (or {path: value} JSON)")
     tu.add_argument("--param", action="append", required=True, metavar="PATH",
@@ -394,20 +439,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also tune by CMA-ES (evosax) at the gradient's budget")
     tu.add_argument("--cma-budget", type=_positive_float, default=1.0, metavar="X",
                     help="CMA-ES budget as a multiple of the gradient run's")
-    tu.add_argument("--population", type=_positive_int, default=16,
-                    help="CMA-ES gain sets per generation")
+    tu.add_argument("--population", type=_positive_int, default=None,
+                    help="CMA-ES gain sets per generation (default: Hansen's 4 + 3 ln D, 12 "
+                         "for 19 log-gains)")
     tu.add_argument("--sigma", type=_positive_float, default=0.3,
                     help="CMA-ES initial step on the log-gains")
     tu.add_argument("--seed", type=int, default=0, help="CMA-ES sampling seed")
     tu.add_argument("--cvar", type=_positive_float, default=None, metavar="ALPHA",
                     help="cost over the batch: mean of the worst ALPHA fraction (default: "
                          "the mean)")
-    tu.add_argument("--effort-weight", type=float, default=1e-6,
-                    help="weight of the effort rate in the robust cost")
+    tu.add_argument("--effort-weight", type=float, default=1e-4,
+                    help="weight of the effort rate (per N^2 m^2) in the robust cost, whose "
+                         "tracking term is the RMS pose error in mm")
     tu.add_argument("--engine", default="reference", choices=["fast", "reference"],
                     help="engine of the batched rollouts (fast: 4x faster updates at 64 "
                          "conditions, 1.4x at 16; its gradient compiles in ~1.5 min)")
-    tu.add_argument("--steps", type=_positive_int, default=20, help="gradient updates")
+    tu.add_argument("--updates", type=_positive_int, default=20, help="gradient updates")
+    tu.add_argument("--steps", type=_positive_int, default=None, help=argparse.SUPPRESS)
     tu.add_argument("--lr", type=_positive_float, default=0.05,
                     help="Adam step on log-gains (with --train: the peak of a cosine decay)")
     tu.add_argument("--steps-horizon", type=_positive_int, default=None,

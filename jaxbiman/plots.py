@@ -1,7 +1,8 @@
 """Figures in the spirit of the paper's Figs. 4, 5, 7, 8 and 9. Takes logs, computes no physics.
 
 Every function returns a :class:`matplotlib.figure.Figure`; nothing is shown or saved here.
-Only the live part of a run is drawn (a failed run stops at its failure time).
+Only the live part of a run is drawn (a failed run stops at its failure time). ``animate`` and
+``save_gif`` (from :mod:`jaxbiman.animation`) turn a rollout into a 3-D animation.
 """
 
 from __future__ import annotations
@@ -9,9 +10,12 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .animation import animate, save_gif
+
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
-           "TASK_COLOURS", "fig_tuning_cost", "fig_pareto", "fig_gain_changes"]
+           "TASK_COLOURS", "fig_tuning_cost", "fig_tuning_runs", "fig_pareto",
+           "fig_gain_changes", "animate", "save_gif"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -263,21 +267,50 @@ def fig_tuning_cost(runs: dict, backward_cost: float, equal_budget: float | None
 
 
 def fig_pareto(rows: list):
-    """Error-effort trade-off of :func:`jaxbiman.tuning_study.pareto` rows: mean RMS ||eps_x||
-    against mean effort, after tuning at each effort weight (labelled), and at the start."""
+    """Error-effort trade-off of :func:`jaxbiman.tuning_study.pareto` rows: mean RMS pose error
+    (mm) against mean effort, after tuning at each effort weight (labelled), and at the start."""
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
-    done = [r for r in rows if r["tuned"]["mean_rms"] is not None]
+    done = [r for r in rows if r["tuned"]["mean_error_mm"] is not None]
     e = [r["tuned"]["mean_effort"] for r in done]
-    m = [r["tuned"]["mean_rms"] for r in done]
+    m = [r["tuned"]["mean_error_mm"] for r in done]
     ax.plot(e, m, "-o", label="tuned")
     for r, x, y in zip(done, e, m, strict=True):
         ax.annotate(f"w={r['effort_weight']:.0e}", (x, y), fontsize=7, xytext=(4, 4),
                     textcoords="offset points")
     start = rows[0]["initial"]
-    if start["mean_rms"] is not None:
-        ax.plot([start["mean_effort"]], [start["mean_rms"]], "k*", ms=10, label="paper gains")
+    if start["mean_error_mm"] is not None:
+        ax.plot([start["mean_effort"]], [start["mean_error_mm"]], "k*", ms=10,
+                label="paper gains")
     ax.set_xlabel("mean effort (N$^2$ m$^2$ s)")
-    ax.set_ylabel("mean RMS $\\|\\epsilon_x\\|$")
+    ax.set_ylabel("mean RMS pose error (mm)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = ""):
+    """Best training cost so far against budget for the runs of
+    :func:`jaxbiman.tuning_study.replicate` (its ``runs`` list): one thin line per run, the
+    mean over each method's runs bold (gradient descent's single iterates dotted, faint); a
+    dotted line marks ``equal_budget``."""
+    fig, ax = plt.subplots(figsize=(6, 3.8), constrained_layout=True)
+    methods = list(dict.fromkeys(r["method"] for r in runs))
+    for k, method in enumerate(methods):
+        mine = [r for r in runs if r["method"] == method]
+        best = [np.minimum.accumulate(r["cost_history"]) for r in mine]
+        for r, b in zip(mine, best, strict=True):
+            ax.plot(r["budget_history"], b, "-", color=f"C{k}", lw=0.7, alpha=0.5)
+            if not np.array_equal(b, r["cost_history"]):
+                ax.plot(r["budget_history"], r["cost_history"], ":", color=f"C{k}", lw=0.6,
+                        alpha=0.3)
+        ax.plot(mine[0]["budget_history"], np.mean(best, axis=0), "-o", color=f"C{k}", ms=3,
+                lw=2, label=f"{method} (mean of {len(mine)} runs)")
+    if equal_budget is not None:
+        ax.axvline(equal_budget, color="k", ls=":", lw=1, label="equal budget")
+    ax.set_xlabel("budget (forward-step equivalents)")
+    ax.set_ylabel("best training cost so far (≈ mm)")
+    ax.set_yscale("log")
+    ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

@@ -56,7 +56,7 @@ def claims(s: dict) -> list[dict]:
                    "with small tracking error (Fig. 4)",
              measured=f"no adaptation: failure {fail}{when}; task space: "
                       f"{'completed' if ts['completed'] else 'failed'}, "
-                      f"RMS ||eps_x|| {rms(ts):.3f}, RMS position error "
+                      f"RMS ‖ε_x‖ {rms(ts):.3f}, RMS position error "
                       f"{1e3 * float(np.mean(ts['rms_position_error_m'])):.1f} mm",
              holds=(not na["completed"]) and ts["completed"],
              figures=dict(no_adaptation_failure=na["failure"],
@@ -66,7 +66,7 @@ def claims(s: dict) -> list[dict]:
                               np.mean(ts["rms_position_error_m"])))),
         dict(claim="(ii) under the external push, hybrid control tracks better than task space "
                    "alone (Fig. 7)",
-             measured=f"RMS ||eps_x|| task space {rms(te):.3f} vs hybrid {rms(hy):.3f} "
+             measured=f"RMS ‖ε_x‖ task space {rms(te):.3f} vs hybrid {rms(hy):.3f} "
                       f"(ratio {_ratio(rms(te), rms(hy)):.2f})",
              holds=both and rms(hy) < rms(te),
              figures=dict(task_failure=te["failure"], task_failure_time_s=te["failure_time_s"],
@@ -110,8 +110,10 @@ def effort_shares(sc: Scenario, log) -> dict:
 
 def format_table(summaries: dict) -> str:
     """Markdown table of outcomes, one row per scenario."""
-    head = ("| scenario | completed | failure | RMS ‖ε_x‖ L / R | RMS pos. err. (mm) L / R | "
-            "peak K_x y L | peak D_x y L | effort L / R (N²m²s) | adaptive effort L / R |")
+    head = ("| scenario | completed | failure | RMS ‖ε_x‖ left / right | RMS position error "
+            "(mm) left / right | peak stiffness K_x, y axis, left arm (N/m) | peak damping D_x, "
+            "y axis, left arm (N s/m) | effort ∫‖τ_u‖² dt left / right (N² m² s) | adaptive "
+            "effort ∫‖τ_x + τ_j‖² dt left / right (N² m² s) |")
     lines = [head, "|" + "---|" * 9]
     for name, d in summaries.items():
         fail = d["failure"] or "-"
@@ -174,9 +176,16 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
             f"| {name} | {f['gravity']:.0%} | {f['task_feedforward']:.0%}; "
             f"{f['joint_feedforward']:.0%} | {f['gravity_and_feedforward']:.0%} | "
             f"{f['basic']:.0%} | {f['adaptive']:.0%} |")
-    md = ("# jaxbiman reproduction\n\n## Outcomes\n\n" + table + "\n\n## The paper's claims\n\n"
+    md = ("# jaxbiman reproduction\n\n## Outcomes\n\n"
+          + "ε_x = de_x/dt + κ e_x is the paper's sliding variable, eq. (19) (κ = 20 at the "
+          "paper's gains; units "
+          "m/s and rad/s mixed, so it is reported as a plain number); the position error "
+          "‖x − x*‖ is in mm.\n\n" + table + "\n\n## The paper's claims\n\n"
           + "\n".join(claim_lines)
-          + "\n\n## Effort: shares of the integral of ||tau_u||^2 dt (both arms)\n\n"
+          + "\n\n## Effort: shares of ∫‖τ_u‖² dt (both arms)\n\n"
+          + "Each column is ∫‖part‖² dt over ∫‖τ_u‖² dt. The parts overlap (gravity and "
+          "feedforward are inside the basic torque) and their cross terms, which can be "
+          "negative, are not counted, so a row need not add up to 100 %.\n\n"
           + "\n".join(share_lines) + "\n")
     (out / "summary.md").write_text(md)
     if figures:
@@ -193,7 +202,13 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
         for fname, fig in figs.items():
             fig.savefig(out / fname, dpi=110)
             plots.plt.close(fig)
+        progress("writing animations")
+        for name in PAPER_SCENARIOS:  # one short GIF per scenario (30 frames, ~0.3 MB)
+            sc = paper_scenario(name, base, law_form=law_form, **overrides)
+            plots.save_gif(plots.animate(logs[name], sc, frames=30, title=name),
+                           out / f"animation_{name}.gif")
     progress(table)
     progress("\n".join(claim_lines))
-    progress(f"wrote {out}/summary.json, summary.md" + (" and figures" if figures else ""))
+    progress(f"wrote {out}/summary.json, summary.md"
+             + (", figures and animations" if figures else ""))
     return doc

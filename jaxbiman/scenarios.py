@@ -9,6 +9,7 @@ in plain Python before anything is traced, and works on batched leaves too.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import numbers
 import os
@@ -97,7 +98,9 @@ class Scenario:
     def replace(self, **changes) -> Scenario:
         """Copy with fields replaced; ``a__b=v`` sets nested field ``a.b`` (e.g.
         ``vibration__frequency=100.0``). Changing ``trajectory__duration`` or ``control_dt``
-        resets ``n_steps`` to one period unless ``n_steps`` is given too."""
+        resets ``n_steps`` to one period unless ``n_steps`` is given too. A concrete result is
+        validated (a ``ValueError`` names the field and its range; leading batch axes are
+        allowed, for ``jax.vmap``); under tracing the values are checked at ``evaluate``."""
         out = self
         for key, value in changes.items():
             path = key.replace("__", ".")
@@ -112,6 +115,8 @@ class Scenario:
             _require("Scenario.trajectory.duration", out.trajectory.duration, lambda v: v > 0,
                      "(0, inf) s")
             out = dataclasses.replace(out, n_steps=_steps_for(out))
+        if is_concrete(out):  # refuse a bad value here, not at evaluate (traced values pass)
+            validate(out, batched=True)
         return out
 
     def with_gains(self, gains) -> Scenario:
@@ -120,8 +125,13 @@ class Scenario:
         dict, the whole document, or the file's path. Each value must keep the field's shape;
         the result is validated."""
         if isinstance(gains, (str, os.PathLike)):
-            with open(gains) as f:
-                gains = json.load(f)
+            try:
+                with open(gains) as f:
+                    gains = json.load(f)
+            except (json.JSONDecodeError, UnicodeDecodeError) as err:
+                raise ValueError(f"Scenario.with_gains: {os.fspath(gains)} is not JSON ({err}); "
+                                 f"pass a jaxbiman tune tuned.json or a {{path: value}} JSON "
+                                 f"file") from None
         if isinstance(gains, dict) and isinstance(gains.get("gains"), dict):
             gains = gains["gains"]
         if not isinstance(gains, dict):
@@ -164,8 +174,11 @@ def _from_plain(template, data, where: str):
     names = {f.name: f for f in dataclasses.fields(template)}
     unknown = sorted(set(data) - set(names))
     if unknown:
+        close = difflib.get_close_matches(unknown[0], list(names), n=3, cutoff=0.6)
+        hint = ("did you mean " + " or ".join(repr(c) for c in close) + "?" if close else
+                f"fields: {sorted(names)}")
         raise ValueError(f"{where}.{unknown[0]} is not a field of {type(template).__name__}; "
-                         f"fields: {sorted(names)}")
+                         f"{hint}")
     changes = {}
     for name, value in data.items():
         old, path = getattr(template, name), f"{where}.{name}"
@@ -200,7 +213,10 @@ def _check_replacement(sc, path: str, value) -> None:
     on a scalar field may be a batch for ``jax.vmap``; :func:`validate` checks shapes)."""
     name = f"Scenario.{path}"
     head, _, last = path.rpartition(".")
-    parent = get_path(sc, head) if head else sc
+    try:
+        parent = get_path(sc, head) if head else sc
+    except AttributeError:
+        return  # set_path raises the AttributeError naming the full path
     if not dataclasses.is_dataclass(parent) or last not in {f.name for f in
                                                             dataclasses.fields(parent)}:
         return  # set_path raises the AttributeError naming the path
@@ -223,22 +239,37 @@ def _check_replacement(sc, path: str, value) -> None:
         raise ValueError(f"{name} must be a real number or array, got dtype {arr.dtype}")
 
 
+def _no_field(tree, part: str, path: str) -> AttributeError:
+    """The error for a path whose ``part`` names no field of ``tree``: the full dotted path
+    and the closest field names (or all of them)."""
+    names = [f.name for f in dataclasses.fields(tree)] if dataclasses.is_dataclass(tree) else []
+    close = difflib.get_close_matches(part, names, n=3, cutoff=0.6)
+    if close:
+        hint = "; did you mean " + " or ".join(repr(c) for c in close) + "?"
+    elif names:
+        hint = f"; its fields are {', '.join(names)}"
+    else:
+        hint = f" ({type(tree).__name__} has no fields)"
+    return AttributeError(f"no field {part!r} in {type(tree).__name__} (path {path!r}){hint}")
+
+
 def get_path(tree, path: str):
     """Value of the nested field ``path`` ('a.b.c') of a dataclass pytree."""
     for part in path.split("."):
         if not hasattr(tree, part):
-            raise AttributeError(f"no field {part!r} in {type(tree).__name__} (path {path!r})")
+            raise _no_field(tree, part, path)
         tree = getattr(tree, part)
     return tree
 
 
-def set_path(tree, path: str, value):
+def set_path(tree, path: str, value, _full: str | None = None):
     """Copy of ``tree`` with the nested field ``path`` ('a.b.c') replaced by ``value``."""
+    full = path if _full is None else _full
     head, _, rest = path.partition(".")
     if not dataclasses.is_dataclass(tree) or head not in {f.name for f in dataclasses.fields(tree)}:
-        raise AttributeError(f"no field {head!r} in {type(tree).__name__} (path {path!r})")
+        raise _no_field(tree, head, full)
     if rest:
-        value = set_path(getattr(tree, head), rest, value)
+        value = set_path(getattr(tree, head), rest, value, full)
     elif isinstance(value, numbers.Integral) and not isinstance(value, bool) and head in _STATIC:
         value = int(value)  # static sizes stay Python ints (n_steps, substeps)
     elif type(value) is int:

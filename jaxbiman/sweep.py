@@ -10,13 +10,16 @@ stopped and loses nothing already computed.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
 import json
 import os
+import threading
 import time
 import warnings
+import zipfile
 from pathlib import Path
 
 import jax
@@ -66,6 +69,24 @@ def _is_categorical(values) -> bool:
         return False
     return len(values) > 0 and all(isinstance(v, str) or dataclasses.is_dataclass(v)
                                    for v in values)
+
+
+def _refuse_repeats(axes: dict, categorical: dict) -> None:
+    """A grid axis that holds a value twice would run it twice and leave ``sel`` unable to
+    tell the two apart: refuse it, naming the axis and the value."""
+    for path, values in axes.items():
+        if path in categorical:
+            labels = categorical[path][0]
+            seen = [x for i, x in enumerate(labels) if x in labels[:i]]
+        else:
+            arr = np.asarray(values, dtype=float)
+            rows = [tuple(np.ravel(r)) for r in arr.reshape(len(arr), -1)] if arr.ndim else []
+            seen = [float(r[0]) if len(r) == 1 else [float(x) for x in r]
+                    for i, r in enumerate(rows) if r in rows[:i]]
+        if seen:
+            raise ValueError(f"sweep axis {path!r} holds {seen[0]!r} more than once; give each "
+                             f"value of a grid axis once (or pass product=False for "
+                             f"per-condition values)")
 
 
 def _categories(path: str, values) -> tuple[list, list]:
@@ -133,11 +154,70 @@ def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fa
     return h.hexdigest()[:16]
 
 
+#: seconds between the "still running" lines of a long chunk (a chunk is one compiled call,
+#: so nothing inside it can report; this is a clock beside it)
+HEARTBEAT_S = 15.0
+
+
+@contextlib.contextmanager
+def _heartbeat(progress, what: str, expected: float | None):
+    """While the block runs, say every :data:`HEARTBEAT_S` that ``what`` is still running,
+    with the time it has taken and, if ``expected`` (s, from earlier chunks) is known, about
+    how long is left."""
+    if not progress:
+        yield
+        return
+    done = threading.Event()
+    t0 = time.perf_counter()
+
+    def beat():
+        while not done.wait(HEARTBEAT_S):
+            elapsed = time.perf_counter() - t0
+            left = (f", about {max(expected - elapsed, 0.0):.0f} s left" if expected else "")
+            progress(f"{what} running: {elapsed:.0f} s{left}")
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+
+
 def _progress_bar(done, total, elapsed, eta, width=30):
     frac = done / max(total, 1)
     bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
     return (f"[{bar}] {done}/{total} conditions, {elapsed:6.1f} s elapsed, "
             f"ETA {eta:6.1f} s")
+
+
+def _first_difference(a, b, where: str) -> str | None:
+    """The dotted path of the first leaf where two plain documents differ (None if equal)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{where}.{k}"
+            d = _first_difference(a[k], b[k], f"{where}.{k}")
+            if d:
+                return d
+        return None
+    return None if a == b else where
+
+
+def _differences(stored: dict, meta: dict) -> str:
+    """What makes a stored sweep another one, in words: its axes, base scenario (the first
+    differing field), engine, chunk size or precision."""
+    parts = []
+    for key, label in (("axes", "axes"), ("engine", "engine"), ("chunk", "chunk size"),
+                       ("product", "grid or per-condition"), ("dtype", "precision")):
+        if stored.get(key) != meta.get(key):
+            parts.append(f"{label}: {stored.get(key)!r:.60} there, {meta.get(key)!r:.60} now")
+    if "scenario" in stored:
+        d = _first_difference(stored["scenario"], meta.get("scenario"), "Scenario")
+        if d:
+            parts.append(f"base scenario differs at {d}")
+    return "; ".join(parts) or "another version or fingerprint"
 
 
 class _Store:
@@ -155,12 +235,13 @@ class _Store:
             return
         if path.exists():
             try:
-                found = json.loads(path.read_text()).get("fingerprint")
+                stored = json.loads(path.read_text())
+                found = stored.get("fingerprint")
             except (OSError, ValueError):
-                found = None  # unreadable: rewritten below
+                stored, found = {}, None  # unreadable: rewritten below
             if found not in (None, fingerprint):
-                raise ValueError(f"{out} holds a different sweep; choose another --out or "
-                                 f"delete it")
+                raise ValueError(f"{out} holds a different sweep ({_differences(stored, meta)}); "
+                                 f"choose another --out or delete it")
             if found == fingerprint:
                 return  # nothing to write (a finished store may sit on read-only media)
         self.chunks.mkdir(parents=True, exist_ok=True)
@@ -258,6 +339,8 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     if not axes:
         raise ValueError("run_sweep: axes is empty; give at least one {dotted path: values}")
     categorical = {k: _categories(k, v) for k, v in axes.items() if _is_categorical(v)}
+    if product:
+        _refuse_repeats(axes, categorical)
     if categorical:
         return _categorical_sweep(base, axes, categorical, out=out, chunk=chunk,
                                   progress=progress, product=product, engine=engine)
@@ -408,14 +491,22 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
         if part is None:
             sub = inputs(c)
             if compiled is None:  # compiled once, timed apart from the run
+                t = time.perf_counter()
                 if progress:
-                    progress(f"compiling the {engine} engine for {chunk} conditions x "
+                    size = min(chunk, n)
+                    pad = (f" (padded to {chunk}: a multiple of the {len(devices)} devices)"
+                           if chunk > size else "")
+                    progress(f"compiling the {engine} engine for {size} conditions{pad} x "
                              f"{base.n_steps} steps ...")
                 fn = jax.jit(jax.vmap(lambda sc: evaluate(sc, engine=engine),
                                       in_axes=(in_axes,)))
                 compiled = fn.lower(sub).compile()
+                if progress:
+                    progress(f"compiled in {time.perf_counter() - t:.1f} s")
             t = time.perf_counter()
-            res = jax.device_get(compiled(sub))
+            per_chunk = run_seconds / computed if computed else None
+            with _heartbeat(progress, f"chunk {c + 1}/{n_chunks}", per_chunk):
+                res = jax.device_get(compiled(sub))
             run_seconds += time.perf_counter() - t
             computed += 1
             part = {f.name: np.asarray(getattr(res, f.name))[: hi - lo]
@@ -446,23 +537,36 @@ def load_sweep(out: str | Path) -> SweepResult:
     meta_path = out / "sweep.json"
     if not meta_path.exists():
         raise FileNotFoundError(f"{out} holds no finished sweep (no sweep.json)")
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{meta_path} is damaged ({err}); run the sweep again with the same "
+                         f"arguments (finished chunks are reused) or delete {out}") from None
     if "categorical" in meta:
         return _load_categorical(out, meta)
     if not (out / "results.npz").exists():
         raise FileNotFoundError(f"{out}: the sweep has not finished (no results.npz); run it "
                                 f"again with the same arguments to resume")
-    with np.load(out / "results.npz") as f:
-        flat = {k: f[k] for k in f.files if k != "__fingerprint__"}
+    flat = {k: v for k, v in _read_npz(out / "results.npz").items() if k != "__fingerprint__"}
     base = Scenario.from_dict(meta["scenario"]) if "scenario" in meta else Scenario()
     axes = {k: np.asarray(v) for k, v in meta["axes"].items()}
     return _labelled(base, axes, meta["product"], flat, meta.get("engine", "reference"),
                      meta["chunk"])
 
 
+def _read_npz(path: Path) -> dict:
+    """Every array of a results file, or a ``ValueError`` naming the file and what to do."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path} is damaged ({' '.join(str(err).split())[:120]}); run the "
+                         f"sweep again with the same arguments to rebuild it from its chunks, "
+                         f"or delete {path.parent}") from None
+
+
 def _load_categorical(out: Path, meta: dict) -> SweepResult:
-    with np.load(out / "results.npz") as f:
-        flat = {k: f[k] for k in f.files}
+    flat = _read_npz(out / "results.npz")
     from .scenarios import Scenario
 
     axes = {k: np.asarray(v) for k, v in meta["axes"].items()}

@@ -189,6 +189,12 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path):
     for name in ("fig4_tracking.png", "fig5_task_adaptation.png", "fig7_tracking_error.png",
                  "fig8_adaptation_compare.png", "fig9_joint_adaptation.png", "summary.md"):
         assert (tmp_path / name).stat().st_size > 0, name
+    from PIL import Image
+
+    for name in doc["scenarios"]:  # one short animation per scenario, small files
+        gif = tmp_path / f"animation_{name}.gif"
+        assert 0 < gif.stat().st_size < 2_000_000, name
+        assert Image.open(gif).n_frames >= 10
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert set(on_disk["scenarios"]) == {"no_adaptation", "task_space", "task_space_external",
                                          "hybrid_external"}
@@ -367,10 +373,11 @@ def _cli_error(argv, capsys):
     (["sweep", "--axis", "ball.mass=1:2:0"], "number of values must be >= 1"),
     (["sweep", "--steps", "10", "--axis", "ball.mas=1,2"], "no field 'mas'"),
     (["sweep", "--steps", "10", "--axis", "ball.mass=-1,2"], "Scenario.ball.mass"),
+    (["tune", "--param", "controller.margin", "--updates", "0"], "--updates: wants an integer"),
     (["tune", "--param", "controller.margin", "--steps", "0"], "--steps: wants an integer"),
     (["tune", "--param", "controller.margin", "--steps-horizon", "0"], "--steps-horizon"),
     (["tune", "--param", "controller.margin", "--lr", "nan"], "--lr: wants a finite number"),
-    (["tune", "--param", "controller.margin_space", "--steps", "1", "--steps-horizon", "5"],
+    (["tune", "--param", "controller.margin_space", "--updates", "1", "--steps-horizon", "5"],
      "controller.margin_space is not a real"),
 ])
 def test_cli_user_errors_are_one_line_and_exit_2(argv, words, capsys):
@@ -563,17 +570,17 @@ def test_paper_studies_on_another_base_scenario(tmp_path, capsys):
 
 
 def test_sensitivity_to_every_gain_matches_finite_differences():
-    """Issue 10, item 5: d(RMS)/d log(gain) and d(effort)/d log(gain) by autodiff through
-    the rollout against central finite differences, for every entry of every gain."""
+    """Issue 10, item 5: d(pose error)/d log(gain) and d(effort)/d log(gain) by autodiff
+    through the rollout against central finite differences, for every entry of every gain."""
     sc = paper_scenario("hybrid_external", n_steps=100)
     rows = tuning.sensitivity(sc)
     assert len(rows) == 47  # kappa, L (6), 3 x 6 + a, b per law
     for r in rows:
-        for ad, fd in (("d_rms", "fd_rms"), ("d_effort", "fd_effort")):
-            assert r[ad] == pytest.approx(r[fd], rel=1e-4, abs=1e-8 * (1 + abs(r[fd]))), r
+        for ad, fd in (("d_error", "fd_error"), ("d_effort", "fd_effort")):
+            assert r[ad] == pytest.approx(r[fd], rel=1e-4, abs=1e-10 * (1 + abs(r[fd]))), r
     masked = [r for r in rows if r["path"] == "controller.joint.q_stiffness" and
               r["index"][0] >= 2]  # Gamma masks joints 3-6: no effect at all
-    assert masked and all(r["d_rms"] == 0.0 and r["d_effort"] == 0.0 for r in masked)
+    assert masked and all(r["d_error"] == 0.0 and r["d_effort"] == 0.0 for r in masked)
     with pytest.raises(ValueError, match="controller.joint.q_force must be > 0"):
         tuning.sensitivity(paper_scenario("task_space", n_steps=10), ["controller.joint.q_force"])
 
