@@ -31,7 +31,8 @@ __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity",
 TRACKING_SCALE = 1e-3
 
 #: effort weight of the tuning costs, per N^2 m^2 of effort rate (1/s x N^2 m^2 s): at the
-#: paper's gains (effort rate ~5.6e3 N^2 m^2/s, pose error ~7.7 mm) effort is ~7 % of the cost.
+#: paper's gains (effort rate ~6e3-9e3 N^2 m^2/s, pose error ~5-8 mm) effort is about a tenth
+#: of the cost.
 EFFORT_WEIGHT = 1e-4
 
 

@@ -1,16 +1,36 @@
 """Robust tuning of the hybrid controller's gains over the paper's disturbance ranges (Sec. V):
-gradient descent (Adam through the batched rollouts) against CMA-ES at an equal budget, judged
-on held-out conditions, and the error-effort Pareto curve.
+gradient descent (Adam through the batched rollouts) against CMA-ES, judged on a tracking error
+that no gain can redefine, with spreads over training draws and seeds.
 
-Tuned: kappa, the margin L (6), and the task law's Q_F and Q_Kx (6 each): 19 log-gains,
-boxed to [1/10, 10] x the paper's. Training: 16 conditions, a Latin hypercube of push
-amplitude 10-100 N x push frequency 0.2-10 Hz x vibration amplitude 0-10 N (at 50 Hz), on the
-paper's 4.8 s horizon. Held out: 16 other conditions of the same box (seed 1), and 16 harder
-ones (push 100-150 N, vibration 10-15 N). Writes tuned.json, tuned_cma.json, heldout.md/json,
-cost.png, pareto.png/json and summary.md under --out (about 20 minutes on 2 cores).
+Tuned: kappa, the margin L (6), and the task law's Q_F and Q_Kx (6 each): 19 log-gains, boxed
+to [1/10, 10] x the paper's (and, in the last stage, [1/100, 100]). Cost: robust_cost, the RMS
+pose error in mm (position, and orientation at 0.1 m/rad; kappa-free) + 1e-4 x effort rate +
+barriers on the limits + a failure penalty. Training: 3 draws of 16 conditions (Latin
+hypercubes of push amplitude 10-100 N x push frequency 0.2-10 Hz x vibration amplitude 0-10 N at
+50 Hz, seeds 0-2) on the paper's 4.8 s horizon. Held out: a fresh draw of the paper range (32
+conditions, seed 100) and a box beyond it in push amplitude and frequency, vibration amplitude
+and frequency and the ball's mass and stiffness (32 conditions, seed 101).
+
+Stages (each saved to --out as NAME.json when it finishes; a re-run loads the finished ones):
+  steps               step sizes on training draw 0 alone, at the gradient's budget: Adam's
+                      peak learning rate (0.03, 0.1, 0.3, 1.0) and CMA-ES's sigma (0.1, 0.3,
+                      1.0 x 3 seeds), each method's best training cost deciding
+  steps_reject        the same for Adam with step rejection (an iterate 5 % above the run's
+                      best is undone and the step halved)
+  gradient_check      autodiff slope against central differences along the descent direction
+                      over the 4.8 s horizon, and the cost profile along it (paper gains)
+  main                3 draws x 3 seeds per method, Adam and CMA-ES at an equal budget, each
+                      tuned gain set judged on both held-out sets
+  gradient_check_tuned  the gradient check at Adam's tuned gains (draw 0, seed 0)
+  main_reject         Adam with step rejection on the same draws, seeds and budget
+  wide                Adam with step rejection and CMA-ES with the gains boxed to [1/100, 100]
+                      (3 draws x --wide-seeds)
+Writes those JSON files, main.md, wide.md, runs_main.png, runs_wide.png and summary.md (about 70
+minutes on 2 cores; --quick: a 0.3 s horizon, 4 conditions, 3 updates).
 """
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -18,67 +38,161 @@ import jax
 import numpy as np
 
 import jaxbiman as jb
-from jaxbiman import progress, tuning_study
+from jaxbiman import plots, progress, tuning_study
+from jaxbiman.cli import CACHE_DIR
 from jaxbiman.scenarios import get_path
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+# the stages compile the same batched programs again (one per draw set and box): the
+# persistent cache turns the repeats into loads
+jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
 
 PATHS = ["controller.kappa", "controller.margin", "controller.task.q_force",
          "controller.task.q_stiffness"]
 PAPER_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0),
              "vibration.amplitude": (0.0, 10.0)}
-HARDER_BOX = {"push.amplitude": (100.0, 150.0), "push.frequency": (0.2, 10.0),
-              "vibration.amplitude": (10.0, 15.0)}
-PARETO_WEIGHTS = (1e-6, 1e-5, 1e-4, 1e-3)  # effort rate ~7e3 /s: 0.007 to 7 in cost
+#: beyond the training box in every kind of parameter: push amplitude and frequency, vibration
+#: amplitude and frequency, and the ball's mass and stiffness (paper defaults 1 kg, 1000 N/m)
+BEYOND_BOX = {"push.amplitude": (100.0, 150.0), "push.frequency": (10.0, 15.0),
+              "vibration.amplitude": (10.0, 15.0), "vibration.frequency": (20.0, 100.0),
+              "ball.mass": (0.5, 2.0), "ball.stiffness": (500.0, 2000.0)}
+LEARNING_RATES = (0.03, 0.1, 0.3, 1.0)
+SIGMAS = (0.1, 0.3, 1.0)
+SEEDS = (0, 1, 2)
+#: an iterate this much costlier than the run's best is rejected (Adam + step rejection)
+REJECT = 0.05
+STAGES = ("steps", "steps_reject", "gradient_check", "main", "gradient_check_tuned",
+          "main_reject", "wide")
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return np.asarray(x).tolist()
+    raise TypeError(type(x))
+
+
+def _stage(out: Path, name: str, run, show):
+    """Load ``out/name.json`` if a previous run finished this stage, else compute and save it."""
+    path = out / f"{name}.json"
+    if path.exists():
+        show(f"stage {name}: loaded from {path}")
+        return json.loads(path.read_text())
+    result = run()
+    path.write_text(json.dumps(result, indent=1, default=_json_default))
+    return result
+
+
+def _study(objective, draws, heldout, a, lr, sigma, show, **options):
+    study = tuning_study.replicate(objective, draws, heldout, seeds=SEEDS[: a.seeds],
+                                   steps=a.steps, learning_rate=lr, sigma=sigma,
+                                   progress=show, **options)
+    return {k: v for k, v in study.items() if k != "results"}
+
+
+def _on_bounds(study: dict, base, factor: float) -> dict:
+    """Each run with ``on_bounds``: how many of its tuned log-gains sit on the box (within
+    1e-6 in log space) of [1/factor, factor] x the paper's."""
+    for r in study["runs"]:
+        logs = [np.abs(np.log(np.asarray(v, float) / np.asarray(get_path(base, q))))
+                for q, v in r["gains"].items()]
+        r["on_bounds"] = int(sum(np.sum(x > np.log(factor) - 1e-6) for x in logs))
+    return study
+
+
+def _write(out: Path, name: str, study: dict, title: str) -> list:
+    (out / f"{name}.md").write_text(tuning_study.format_replicated(study, title))
+    fig = plots.fig_tuning_runs(study["runs"], study["settings"]["budget"], title)
+    fig.savefig(out / f"runs_{name}.png", dpi=110)
+    plots.plt.close(fig)
+    return [out / f"{name}.md", out / f"runs_{name}.png"]
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default=None,
                    help="output folder (default: out/sweeps/tune_robust; with --quick, "
                         "out/sweeps/tune_robust-quick)")
-    p.add_argument("--quick", action="store_true", help="0.3 s horizon, 4 conditions, 3 steps")
+    p.add_argument("--quick", action="store_true", help="0.3 s horizon, 4 conditions, 3 updates")
     p.add_argument("--steps", type=int, default=None, help="gradient updates (default 30)")
-    p.add_argument("--lr", type=float, default=0.1,
-                   help="peak Adam step on the log-gains (cosine decay to a tenth)")
-    p.add_argument("--cma-budget", type=float, default=4.0,
-                   help="CMA-ES runs this multiple of the gradient's budget (its cost at the "
-                        "equal budget is read off the same run)")
-    p.add_argument("--engine", default="reference", choices=["reference", "fast"],
-                   help="engine of the gradient's rollouts (fast: 1.4x faster updates at 16 "
-                        "conditions, 4x at 64, ~1.5 min to compile; CMA-ES always uses the "
-                        "fast one)")
-    p.add_argument("--no-pareto", action="store_true", help="skip the Pareto curve")
+    p.add_argument("--seeds", type=int, default=3, choices=[1, 2, 3],
+                   help="seeds per training draw and method")
+    p.add_argument("--wide-seeds", type=int, default=1, choices=[1, 2, 3],
+                   help="seeds per training draw and method in the wide-box stage")
+    p.add_argument("--stages", default=",".join(STAGES),
+                   help=f"comma-separated stages to run, of {', '.join(STAGES)}")
     a = p.parse_args(argv)
     a.out = a.out or f"out/sweeps/tune_robust{'-quick' if a.quick else ''}"
-    n, steps = (4, 3) if a.quick else (16, 30)
-    steps = a.steps or steps
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n, n_held, steps = (4, 4, 3) if a.quick else (16, 32, 30)
+    a.steps = a.steps or steps
+    stages = set(a.stages.split(","))
     base = jb.paper_scenario("hybrid_external", **({"n_steps": 300} if a.quick else {}))
-    bounds = {q: (np.asarray(get_path(base, q)) / 10, np.asarray(get_path(base, q)) * 10)
-              for q in PATHS}
-    train = jb.sample(PAPER_BOX, n, seed=0)
-    heldout = {"paper range (seed 1)": jb.sample(PAPER_BOX, n, seed=1),
-               "harder (push 100-150 N, vibration 10-15 N)": jb.sample(HARDER_BOX, n, seed=2)}
-    objective = jb.RobustObjective(base, PATHS, train, bounds=bounds, engine=a.engine)
+
+    def box(factor):
+        return {q: (np.asarray(get_path(base, q)) / factor,
+                    np.asarray(get_path(base, q)) * factor) for q in PATHS}
+
+    draws = [jb.sample(PAPER_BOX, n, seed=s) for s in range(3)]
+    heldout = {"paper range (fresh draw)": jb.sample(PAPER_BOX, n_held, seed=100),
+               "beyond the box": jb.sample(BEYOND_BOX, n_held, seed=101)}
+    objective = jb.RobustObjective(base, PATHS, draws[0], bounds=box(10), engine="fast")
+    reference = dataclasses.replace(objective, engine="reference")
     show = progress.printer()
-    study = tuning_study.compare(objective, heldout, steps=steps, learning_rate=a.lr,
-                                 cma_budget_factor=a.cma_budget,
-                                 population=16, sigma=0.3, cma_engine="fast", progress=show)
-    rows = None
-    if not a.no_pareto:
-        show(f"Pareto: tuning at effort weights {PARETO_WEIGHTS} on {n // 2} training "
-             f"conditions")
-        half = jb.RobustObjective(base, PATHS, {k: v[: n // 2] for k, v in train.items()},
-                                  bounds=bounds)
-        rows = tuning_study.pareto(half, PARETO_WEIGHTS, steps=max(steps // 2, 1),
-                                   learning_rate=a.lr, progress=show,
-                                   conditions=heldout["paper range (seed 1)"])
+    written = []
+    seeds = SEEDS[: a.seeds]
+
+    def stage(name, run):
+        if name not in stages and not (out / f"{name}.json").exists():
+            return None
+        written.append(out / f"{name}.json")
+        return _stage(out, name, run, show)
+
+    steps_doc = stage("steps", lambda: tuning_study.step_sizes(
+        objective, draws[0], learning_rates=LEARNING_RATES, sigmas=SIGMAS, seeds=seeds,
+        steps=a.steps, progress=show))
+    lr, sigma = ((steps_doc["best_learning_rate"], steps_doc["best_sigma"]) if steps_doc
+                 else (0.1, 0.3))
+    reject_doc = stage("steps_reject", lambda: tuning_study.step_sizes(
+        objective, draws[0], learning_rates=LEARNING_RATES, steps=a.steps, reject=REJECT,
+        progress=show))
+    lr_reject = reject_doc["best_learning_rate"] if reject_doc else lr
+    show(f"step sizes: Adam {lr:g}, Adam with step rejection {lr_reject:g}, CMA-ES sigma "
+         f"{sigma:g}")
+    stage("gradient_check", lambda: tuning_study.gradient_check(reference))
+    main_doc = stage("main", lambda: _study(objective, draws, heldout, a, lr, sigma, show))
+    if main_doc:
+        run = next(r for r in main_doc["runs"] if r["method"] == "gradient")
+        tuned = {q: np.log(np.asarray(v, float)) for q, v in run["gains"].items()}
+        stage("gradient_check_tuned", lambda: tuning_study.gradient_check(reference, tuned))
+        rejecting = stage("main_reject", lambda: _study(
+            objective, draws, heldout, a, lr_reject, sigma, show, reject=REJECT, cma=False,
+            backward_cost=main_doc["settings"]["backward_cost"]))
+        parts = [(main_doc, {"gradient": "Adam", "cma-es": "CMA-ES"})]
+        if rejecting:
+            parts.append((rejecting, {"gradient": "Adam + step rejection"}))
+        written += _write(out, "main", _on_bounds(tuning_study.merge_studies(parts), base, 10),
+                          "gains boxed to [1/10, 10] x the paper's")
+    wide_seeds = argparse.Namespace(**{**vars(a), "seeds": a.wide_seeds})
+    wide = stage("wide", lambda: _study(dataclasses.replace(objective, bounds=box(100)), draws,
+                                        heldout, wide_seeds, lr_reject, sigma, show,
+                                        reject=REJECT))
+    if wide:
+        written += _write(out, "wide", _on_bounds(tuning_study.merge_studies(
+            [(wide, {"gradient": "Adam + step rejection", "cma-es": "CMA-ES"})]), base, 100),
+            "gains boxed to [1/100, 100] x the paper's")
     show.close()
-    written = tuning_study.write_study(a.out, study, pareto_rows=rows)
-    summary = tuning_study.format_summary(study, rows)
-    (Path(a.out) / "summary.md").write_text(summary)
+    summary = "\n".join(["# Robust tuning: Adam, Adam with step rejection and CMA-ES",
+                         "", "Written by `python sweeps/tune_robust.py`; the JSON files beside "
+                         "this one hold every run (gains, cost histories, held-out rows).", ""]
+                        + [(out / f"{k}.md").read_text() for k in ("main", "wide")
+                           if (out / f"{k}.md").exists()])
+    (out / "summary.md").write_text(summary)
     print(summary)
-    print(json.dumps({"wrote": [str(w) for w in written] + [f"{a.out}/summary.md"]}))
+    print(json.dumps({"wrote": [str(w) for w in written] + [str(out / "summary.md")]}))
 
 
 if __name__ == "__main__":
