@@ -205,6 +205,8 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path):
         assert fields <= set(d)
         assert np.shape(d["peak_stiffness_diag"]) == (2, 6)
     assert on_disk["scenarios"]["no_adaptation"]["failure"] == "dropped"
+    md = (tmp_path / "summary.md").read_text()
+    assert "need not add up to 100 %" in md and "(N/m)" in md  # issue 19: readable tables
     assert on_disk["config"]["task_space"]["ball"]["radius"] == 0.25
     assert on_disk["config"]["task_space"]["controller"]["task"]["form"] == "per_step"
     assert doc["claims"][0]["holds"]
@@ -222,9 +224,12 @@ def test_sweep_shards_across_devices(tmp_path):
         "jax.config.update('jax_enable_x64', True)\n"
         "from jaxbiman import run_sweep, paper_scenario\n"
         "assert jax.device_count() == 2, jax.devices()\n"
+        "lines = []\n"
         "r = run_sweep(paper_scenario('task_space', n_steps=60),\n"
         "              {'vibration.amplitude': [0.0, 5.0, 10.0]}, chunk=3,\n"
-        "              engine='reference')\n"
+        "              engine='reference', progress=lines.append)\n"
+        "assert any('3 conditions (padded to 4: a multiple of the 2 devices)' in x\n"
+        "           for x in lines), lines\n"
         "print(json.dumps(r['rms_tracking_error'].tolist()))\n"
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
@@ -576,8 +581,10 @@ def test_sensitivity_to_every_gain_matches_finite_differences():
     rows = tuning.sensitivity(sc)
     assert len(rows) == 47  # kappa, L (6), 3 x 6 + a, b per law
     for r in rows:
-        for ad, fd in (("d_error", "fd_error"), ("d_effort", "fd_effort")):
-            assert r[ad] == pytest.approx(r[fd], rel=1e-4, abs=1e-10 * (1 + abs(r[fd]))), r
+        # absolute floors from each column's scale: the error in m (~1e-3 per log-gain),
+        # the effort in N^2 m^2 s (~1e2 here, whose finite differences carry ~1e-8 of noise)
+        for ad, fd, floor in (("d_error", "fd_error", 1e-10), ("d_effort", "fd_effort", 1e-8)):
+            assert r[ad] == pytest.approx(r[fd], rel=1e-4, abs=floor * (1 + abs(r[fd]))), r
     masked = [r for r in rows if r["path"] == "controller.joint.q_stiffness" and
               r["index"][0] >= 2]  # Gamma masks joints 3-6: no effect at all
     assert masked and all(r["d_error"] == 0.0 and r["d_effort"] == 0.0 for r in masked)
