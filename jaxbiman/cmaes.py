@@ -121,8 +121,7 @@ def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
         raise ValueError(f"tune_cma: sigma_max = {sigma_max!r} is out of range: allowed "
                          f"finite > 0")
     dtype = flat0.dtype
-    trains = trains if trains is not None else {
-        p: np.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.train.items()}
+    trains = trains if trains is not None else objective.repeated_train(n_runs)
     trains = {p: jnp.asarray(v, dtype) for p, v in trains.items()}
     if {np.shape(v)[0] for v in trains.values()} != {n_runs}:
         raise ValueError(f"tune_cma_runs: {n_runs} run(s), but the training draws' leading "

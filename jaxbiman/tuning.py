@@ -486,6 +486,10 @@ class RobustObjective:
         """Two-arm control steps simulated by one evaluation of the cost: B x n_steps."""
         return self.conditions * self.base.n_steps
 
+    def repeated_train(self, runs: int) -> dict:
+        """The objective's own conditions for ``runs`` runs at once: ``{path: (runs, B)}``."""
+        return {p: np.broadcast_to(v, (runs,) + v.shape) for p, v in self.train.items()}
+
     def theta0(self) -> dict:
         """The initial log-gains ``{path: log(value in base)}``."""
         return _log_gains(self.base, self.paths)
@@ -597,8 +601,7 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
     theta = starts if starts is not None else {
         p: jnp.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.theta0().items()}
     theta = objective.clip({p: jnp.asarray(v) for p, v in theta.items()})
-    trains = trains if trains is not None else {
-        p: np.broadcast_to(v, (n_runs,) + v.shape) for p, v in objective.train.items()}
+    trains = trains if trains is not None else objective.repeated_train(n_runs)
     shapes = {p: np.shape(v)[0] for p, v in {**theta, **trains}.items()}
     if set(shapes.values()) != {n_runs}:
         raise ValueError(f"descend_runs: {n_runs} learning rate(s), but the runs' leading axes "
