@@ -1,0 +1,122 @@
+"""Field declarations that carry their unit, shape and allowed range, and the walk that checks
+them (no physics).
+
+A model dataclass declares each number where it declares the field::
+
+    stiffness: jax.Array = param(1000.0, unit="N/m", low=0.0)
+    q_force: jax.Array = param(..., unit="per step", low=0.0, shape=("dim",))
+
+and :func:`check` validates any instance in plain Python, before anything is traced: a
+``ValueError`` names the field's full path, the value and the allowed range. Shapes may name a
+size (``"n"``: the arm's joints, ``"dim"``: the space a law acts in) that the caller binds.
+Leading batch axes (for ``jax.vmap``) are allowed after the declared shape is matched from the
+right. A model with checks across its fields adds a ``validate(self, path, sizes, batched)`` method,
+which :func:`check` calls after the fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+__all__ = ["param", "part", "choice", "check", "scalar_paths", "require", "traced"]
+
+
+def param(default=dataclasses.MISSING, *, unit: str, low=None, high=None, low_open=False,
+          high_open=False, shape=(), factory=None):
+    """A numeric leaf with its unit, allowed range [low, high] (open ends with ``low_open`` /
+    ``high_open``; None: unbounded) and shape (ints or size names)."""
+    meta = dict(unit=unit, low=low, high=high, low_open=low_open, high_open=high_open,
+                shape=tuple(shape))
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def part(factory, **sizes):
+    """A sub-model field (a dataclass); ``sizes`` binds size names inside it, e.g.
+    ``part(paper_task_law, dim=6)`` or ``dim="n"`` (the caller's n)."""
+    return dataclasses.field(default_factory=factory, metadata=dict(sizes=sizes))
+
+
+def choice(default, choices):
+    """A static (non-leaf) string field restricted to ``choices``."""
+    return dataclasses.field(default=default, metadata=dict(static=True, choices=tuple(choices)))
+
+
+def traced(*xs) -> bool:
+    """True when a value is a tracer (inside ``jax.jit``): it is checked later, by value."""
+    return any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def _allowed(m) -> str:
+    lo = "-inf" if m["low"] is None else f"{m['low']:g}"
+    hi = "inf" if m["high"] is None else f"{m['high']:g}"
+    left = "(" if m["low"] is None or m["low_open"] else "["
+    right = ")" if m["high"] is None or m["high_open"] else "]"
+    return f"{left}{lo}, {hi}{right} {m['unit']}".rstrip()
+
+
+def require(name: str, x, ok, allowed: str) -> None:
+    """Raise ``ValueError`` naming ``name`` unless ``x`` is finite and ``ok(x)`` everywhere."""
+    if traced(x):
+        return
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be finite, got {x}")
+    good = ok(x)
+    if not np.all(good):
+        bad = x[~good] if x.ndim else x
+        raise ValueError(f"{name} = {np.ravel(bad)[0]:g} is out of range: allowed {allowed}")
+
+
+def _check_field(name: str, value, m, sizes, batched: bool) -> None:
+    want = tuple(sizes.get(s, s) if isinstance(s, str) else s for s in m["shape"])
+    s = np.shape(value)
+    if len(s) < len(want) or s[len(s) - len(want):] != want:
+        raise ValueError(f"{name} must have shape {want} (after any batch axes), got {s}")
+    if not batched and len(s) != len(want):
+        what = "a scalar (shape ())" if want == () else f"of shape {want}"
+        raise ValueError(f"{name} must be {what}, got shape {s}; for many values use "
+                         f"run_sweep or jax.vmap")
+
+    def ok(v):
+        good = np.ones(np.shape(v), bool)
+        if m["low"] is not None:
+            good &= (v > m["low"]) if m["low_open"] else (v >= m["low"])
+        if m["high"] is not None:
+            good &= (v < m["high"]) if m["high_open"] else (v <= m["high"])
+        return good
+
+    require(name, value, ok, _allowed(m))
+
+
+def check(obj, path: str, sizes: dict, batched: bool = False) -> None:
+    """Validate every declared field of the dataclass ``obj`` (recursively), then its own
+    ``validate(path, sizes, batched)`` if it has one. ``path`` names ``obj`` in messages."""
+    for f in dataclasses.fields(obj):
+        value, name = getattr(obj, f.name), f"{path}.{f.name}"
+        if "choices" in f.metadata and value not in f.metadata["choices"]:
+            raise ValueError(f"{name} must be one of {f.metadata['choices']}, got {value!r}")
+        if "unit" in f.metadata:
+            _check_field(name, value, f.metadata, sizes, batched)
+        elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+            bind = {k: sizes.get(v, v) for k, v in f.metadata.get("sizes", {}).items()}
+            check(value, name, {**sizes, **bind}, batched)
+    own = getattr(obj, "validate", None)
+    if callable(own):
+        own(path, sizes, batched)
+
+
+def scalar_paths(obj, prefix: str = "") -> list[str]:
+    """Dotted paths of every declared field of shape () under ``obj`` (one number per run)."""
+    out = []
+    for f in dataclasses.fields(obj):
+        value, name = getattr(obj, f.name), f"{prefix}{f.name}"
+        if "unit" in f.metadata and f.metadata["shape"] == ():
+            out.append(name)
+        elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out.extend(scalar_paths(value, name + "."))
+    return out
