@@ -6,9 +6,10 @@ once, right after ``import jax`` and before any computation,
 float32 and :func:`paper_scenario` warns once.
 """
 
-from .adaptation import AdaptiveLaw, AdaptiveState
+from .adaptation import AdaptiveLaw, AdaptiveState, Law
 from .control import Controller
-from .disturbance import Push, Vibration
+from .disturbance import ArmDisturbance, ObjectDisturbance, Push, Vibration
+from .failure import Limits
 from .metrics import Summary, summarise
 from .payload import Ball
 from .puma560 import QN, QR, QS, QZ, puma560
@@ -26,7 +27,7 @@ from .robot import (
     make_arm,
     mass_matrix,
 )
-from .scenarios import PAPER_SCENARIOS, Limits, Scenario, paper_scenario, validate
+from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario, validate
 from .simulate import Log, evaluate, rollout
 from .sweep import SweepResult, load_sweep, run_sweep, sample
 from .trajectory import MinimumJerk
@@ -38,6 +39,9 @@ __version__ = "0.1.0"
 __all__ = [
     "AdaptiveLaw",
     "AdaptiveState",
+    "Law",
+    "ObjectDisturbance",
+    "ArmDisturbance",
     "Ball",
     "Controller",
     "Limits",

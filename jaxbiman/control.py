@@ -17,9 +17,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import adaptation, robot
-from .adaptation import AdaptiveLaw, AdaptiveState
-from .linalg import mtv, mv
+from . import robot
+from .adaptation import AdaptiveLaw, Law
+from .algebra import concat, mtv, mv
+from .fields import choice, param, part
 
 __all__ = [
     "Controller",
@@ -32,6 +33,7 @@ __all__ = [
     "paper_joint_law",
     "init",
     "errors",
+    "hand_references",
     "step",
 ]
 
@@ -74,8 +76,9 @@ class Controller:
     Attributes:
         kappa: () sliding-error weight kappa in eps = ed + kappa e, 1/s (eq. (27): 20).
         margin: (n,) diagonal of the stability margin L, eq. (28): [5, 10, 20, 1, 1, 1].
-        task: task-space law, eq. (20) (zero gains switch it off).
-        joint: joint-space law, eqs. (17)/(32) (zero gains switch it off).
+        task: task-space law, eq. (20) (zero gains switch it off); any
+            :class:`~jaxbiman.adaptation.Law`.
+        joint: joint-space law, eqs. (17)/(32) (zero gains switch it off); any ``Law``.
         margin_space: static; ``'joint'`` (L eps with joint eps, as the text says) or
             ``'task'`` (J^T L eps_x), PAPER_NOTES 10.
         right_reference: static; eq. (13) builds the right hand's task reference X*_R from
@@ -84,14 +87,13 @@ class Controller:
             joint reference q*_R (eq. (11)) is integrated from the planned path in both.
     """
 
-    kappa: jax.Array = 20.0
-    margin: jax.Array = dataclasses.field(
-        default_factory=lambda: jnp.array([5.0, 10.0, 20.0, 1.0, 1.0, 1.0])
-    )
-    task: AdaptiveLaw = dataclasses.field(default_factory=paper_task_law)
-    joint: AdaptiveLaw = dataclasses.field(default_factory=lambda: _zero_gains(paper_joint_law()))
-    margin_space: str = dataclasses.field(default="joint", metadata=dict(static=True))
-    right_reference: str = dataclasses.field(default="planned", metadata=dict(static=True))
+    kappa: jax.Array = param(20.0, unit="1/s", low=0.0, low_open=True)
+    margin: jax.Array = param(unit="per entry", low=0.0, shape=("n",),
+                              factory=lambda: jnp.array([5.0, 10.0, 20.0, 1.0, 1.0, 1.0]))
+    task: Law = part(paper_task_law, dim=6)
+    joint: Law = part(lambda: _zero_gains(paper_joint_law()), dim="n")
+    margin_space: str = choice("joint", MARGIN_SPACES)
+    right_reference: str = choice("planned", RIGHT_REFERENCES)
 
     def without_task(self) -> Controller:
         """A copy with the task-space law switched off (zero gains)."""
@@ -103,10 +105,11 @@ class Controller:
 
 
 class ControllerState(NamedTuple):
-    """Adapted terms of one arm: task space (F_x, K_x, D_x) and joint space (tau, K, D)."""
+    """Adapted terms of one arm: the task-space law's state (for the paper's law F_x, K_x,
+    D_x) and the joint-space law's (tau, K, D)."""
 
-    task: AdaptiveState
-    joint: AdaptiveState
+    task: object
+    joint: object
 
 
 class Errors(NamedTuple):
@@ -133,28 +136,47 @@ class Torques(NamedTuple):
     joint: jax.Array
 
 
-def init(n: int, dtype=float) -> ControllerState:
-    """All adapted terms zero."""
-    return ControllerState(adaptation.init(6, dtype), adaptation.init(n, dtype))
+def init(ctrl: Controller, n: int, dtype=float) -> ControllerState:
+    """The laws' initial states (for the paper's law: all adapted terms zero)."""
+    return ControllerState(ctrl.task.init(6, dtype), ctrl.joint.init(n, dtype))
 
 
-def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref) -> Errors:
+def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref,
+           rotation_error=robot.rotation_error) -> Errors:
     """Joint errors, eq. (16), and task errors, eq. (19).
 
     x, x_ref (3,) m; R, R_ref (3, 3); xd, xd_ref (6,) [m/s; rad/s]: actual and reference.
+    ``rotation_error(R, R_ref)`` (3,) is the engine's (rotations in its layout).
     """
     e = q - q_ref  # eq. (16)
     ed = qd - qd_ref
     # eq. (19); orientation as the rotation error, consistent with the geometric Jacobian
     # (PAPER_NOTES 8) rather than roll-pitch-yaw differences
-    e_x = jnp.concatenate([x - x_ref, robot.rotation_error(R, R_ref)])
+    e_x = concat(x - x_ref, rotation_error(R, R_ref))
     ed_x = xd - xd_ref
     return Errors(e, ed, ed + kappa * e, e_x, ed_x, ed_x + kappa * e_x)
+
+
+def hand_references(ctrl: Controller, x_ref, xd_ref, R_ref, x, xd, R, x0, R_rel, compose):
+    """Task references (x*, xd*, R*) of the (left, right) hands, eq. (13).
+
+    x_ref, xd_ref, R_ref: the planned references per hand (index 0 left, 1 right); x, xd, R:
+    the measured hands; x0: the hands' start positions; R_rel = R0_L^T R0_R;
+    ``compose(A, B)`` = A B for rotations in the engine's layout. ``'planned'``: the planned
+    references; ``'measured'`` (leader-follower): the right hand keeps its start offset and
+    relative orientation to the measured left hand and takes its twist. Returns three pairs.
+    """
+    if ctrl.right_reference == "planned":
+        return (x_ref[0], x_ref[1]), (xd_ref[0], xd_ref[1]), (R_ref[0], R_ref[1])
+    return ((x_ref[0], x[0] + (x0[1] - x0[0])), (xd_ref[0], xd[0]),
+            (R_ref[0], compose(R[0], R_rel)))
 
 
 def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_ref, gravity,
          jac_world, qd_ref, qdd_ref, dt):
     """Adapt, then compose the control torque of one arm.
+
+    Written in :mod:`jaxbiman.algebra`: both engines run it (arrays or ``Vec`` layouts).
 
     Args:
         ctrl: gains; state: adapted terms at t - dt; err: errors at t.
@@ -167,18 +189,14 @@ def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_r
     Returns:
         ``(new_state, torques)``: adapted terms at t and :class:`Torques`.
     """
-    task = adaptation.update(ctrl.task, state.task, err.e_x, err.ed_x, err.eps_x, dt)  # eq. (20)
-    joint = adaptation.update(ctrl.joint, state.joint, err.e, err.ed, err.eps, dt)  # eq. (32)
+    task = ctrl.task.update(state.task, err.e_x, err.ed_x, err.eps_x, dt)  # eq. (20)
+    joint = ctrl.joint.update(state.joint, err.e, err.ed, err.eps, dt)  # eq. (32)
     if ctrl.margin_space == "joint":
         margin = ctrl.margin * err.eps
-    elif ctrl.margin_space == "task":
+    else:  # 'task': J^T L eps_x (PAPER_NOTES 10)
         margin = mtv(jac_world, ctrl.margin * err.eps_x)
-    else:
-        raise ValueError(
-            f"Controller.margin_space must be one of {MARGIN_SPACES}, got {ctrl.margin_space!r}"
-        )
     basic = mv(mass, qdd_ref) + coriolis_ref + gravity - margin  # eq. (14)
-    tau_x = mtv(jac_world, adaptation.feedback(task, err.e_x, err.ed_x))  # eqs. (21)-(22)
-    tau_j = ctrl.joint.mask * adaptation.feedback(joint, err.e, err.ed)  # eqs. (15), (33)
+    tau_x = mtv(jac_world, ctrl.task.force(task, err.e_x, err.ed_x))  # eqs. (21)-(22)
+    tau_j = ctrl.joint.force(joint, err.e, err.ed)  # eqs. (15), (33)
     total = basic + tau_x + tau_j  # eq. (23) / (26) / (34)
     return ControllerState(task, joint), Torques(total, basic, tau_x, tau_j)

@@ -17,6 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .algebra import apply, max_all, maximum, sum_last, where
+from .failure import FAILURE_NAMES
+
 __all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "ORIENTATION_WEIGHT", "init", "update",
            "finalize", "summarise", "safe_sqrt", "to_json"]
 
@@ -133,15 +136,17 @@ def init(n: int, dtype=float) -> Accumulator:
 
 
 def update(acc: Accumulator, row) -> Accumulator:
-    """Fold one log row (a :class:`~jaxbiman.simulate.Log` slice) into the accumulator."""
+    """Fold one log row (a :class:`~jaxbiman.simulate.Log` slice) into the accumulator.
+
+    Written in :mod:`jaxbiman.algebra`: the fast engine folds its rows with the same code."""
     live = row.alive
-    w = live.astype(acc.sum_eps2.dtype)
-    eps2 = jnp.sum(row.eps_x**2, axis=-1)
-    pos2 = jnp.sum(row.e_x[:, :3] ** 2, axis=-1)
-    rot2 = jnp.sum(row.e_x[:, 3:] ** 2, axis=-1)
-    eps, pos = safe_sqrt(eps2), safe_sqrt(pos2)  # finite gradients at zero error
-    k, d, f = jnp.abs(row.stiffness_diag), jnp.abs(row.damping_diag), jnp.abs(row.force)
-    keep_max = lambda old, new: jnp.where(live, jnp.maximum(old, new), old)
+    w = live.astype(jnp.result_type(row.dt))
+    eps2 = sum_last(row.eps_x**2)
+    pos2 = sum_last(row.e_x[..., :3] ** 2)
+    rot2 = sum_last(row.e_x[..., 3:] ** 2)
+    eps, pos = apply(safe_sqrt, eps2), apply(safe_sqrt, pos2)  # finite gradients at zero
+    k, d, f = abs(row.stiffness_diag), abs(row.damping_diag), abs(row.force)
+    keep_max = lambda old, new: where(live, maximum(old, new), old)
     tau_adaptive = row.tau_task + row.tau_joint
     first_failure = (acc.failure == 0) & (row.failure != 0)
     return Accumulator(
@@ -158,12 +163,12 @@ def update(acc: Accumulator, row) -> Accumulator:
         sum_d=acc.sum_d + w * d,
         peak_f=keep_max(acc.peak_f, f),
         sum_f=acc.sum_f + w * f,
-        peak_kj=keep_max(acc.peak_kj, jnp.abs(row.joint_stiffness_diag)),
-        peak_dj=keep_max(acc.peak_dj, jnp.abs(row.joint_damping_diag)),
-        effort=acc.effort + w * row.dt * jnp.sum(row.tau**2, axis=-1),
-        adaptive_effort=acc.adaptive_effort + w * row.dt * jnp.sum(tau_adaptive**2, axis=-1),
+        peak_kj=keep_max(acc.peak_kj, abs(row.joint_stiffness_diag)),
+        peak_dj=keep_max(acc.peak_dj, abs(row.joint_damping_diag)),
+        effort=acc.effort + w * row.dt * sum_last(row.tau**2),
+        adaptive_effort=acc.adaptive_effort + w * row.dt * sum_last(tau_adaptive**2),
         max_distance=keep_max(acc.max_distance, row.hand_distance),
-        max_speed=keep_max(acc.max_speed, jnp.max(jnp.abs(row.qd))),
+        max_speed=keep_max(acc.max_speed, max_all(abs(row.qd))),
         failure=jnp.where(first_failure, row.failure, acc.failure),
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
     )
@@ -209,10 +214,6 @@ def summarise(log) -> Summary:
     """Per-scenario outcome of a :class:`~jaxbiman.simulate.Log`, as arrays (see
     :class:`Summary`; the fields of ``summary.json``)."""
     return _summarise(log)
-
-
-#: failure codes in logs and summaries.
-FAILURE_NAMES = {0: None, 1: "dropped", 2: "unstable"}
 
 
 def to_json(summary: Summary) -> dict:

@@ -17,6 +17,8 @@ from typing import NamedTuple
 
 import jax
 
+from .fields import param
+
 __all__ = ["Ball", "BallState", "hand_forces"]
 
 
@@ -33,11 +35,11 @@ class Ball:
         radius: () ball radius r, m; the ball is dropped once the hands are 2r apart.
     """
 
-    mass: jax.Array = 1.0
-    stiffness: jax.Array = 1000.0
-    damping: jax.Array = 10.0
-    natural_length: jax.Array = 0.25
-    radius: jax.Array = 0.25
+    mass: jax.Array = param(1.0, unit="kg", low=0.0, low_open=True)
+    stiffness: jax.Array = param(1000.0, unit="N/m", low=0.0)
+    damping: jax.Array = param(10.0, unit="N s/m", low=0.0)
+    natural_length: jax.Array = param(0.25, unit="m", low=0.0, low_open=True)
+    radius: jax.Array = param(0.25, unit="m", low=0.0, low_open=True)
 
 
 class BallState(NamedTuple):
@@ -56,6 +58,8 @@ def hand_forces(ball: Ball, state: BallState, x_left, x_right, v_left, v_right, 
         x_left, x_right: hand positions (3,), m.
         v_left, v_right: hand velocities (3,), m/s.
         axis: (3,) unit grasp axis from the left hand to the right hand.
+
+    Written in :mod:`jaxbiman.algebra` (arrays or ``Vec``): both engines run it.
 
     Returns:
         ``(f_left, f_right, accel)``: forces (3,) N on the left and right hands and the ball's

@@ -19,9 +19,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import adaptation, control, trajectory
+from . import adaptation, control, fields
 from .control import Controller
 from .disturbance import Push, Vibration
+from .failure import Limits
+from .fields import param, require
+from .fields import part as _part
 from .payload import Ball
 from .puma560 import QN, puma560
 from .robot import Arm
@@ -29,11 +32,11 @@ from .trajectory import MinimumJerk
 from .trees import is_concrete
 
 __all__ = [
-    "Limits",
     "Scenario",
     "PAPER_SCENARIOS",
     "paper_scenario",
     "validate",
+    "scalar_fields",
     "get_path",
     "set_path",
 ]
@@ -43,20 +46,6 @@ PAPER_SCENARIOS = ("no_adaptation", "task_space", "task_space_external", "hybrid
 
 #: physics steps per period of the fastest disturbance that count as "resolved".
 MIN_SAMPLES_PER_PERIOD = 10
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Limits:
-    """Bounds past which a run is declared unstable (checked every control step).
-
-    Attributes:
-        max_joint_speed: () largest |qd| of any joint, rad/s.
-        max_position_error: () largest hand position error ||x - x*||, m.
-    """
-
-    max_joint_speed: jax.Array = 20.0
-    max_position_error: jax.Array = 0.5
 
 
 @jax.tree_util.register_dataclass
@@ -72,8 +61,9 @@ class Scenario:
             base sits at ``left_base + p* e_y``, so twin arms at one pose hold the ball, eq. (13).
         ball: the object, eqs. (1)-(5).
         trajectory: the leading hand's minimum-jerk path, eq. (7).
-        vibration: internal vibration, eqs. (24)-(25).
-        push: external push, eqs. (29)-(31).
+        vibration: internal vibration, eqs. (24)-(25); any
+            :class:`~jaxbiman.disturbance.ObjectDisturbance`.
+        push: external push, eqs. (29)-(31); any :class:`~jaxbiman.disturbance.ArmDisturbance`.
         controller: gains of eqs. (14)-(35).
         limits: instability bounds.
         control_dt: () control period, s (zero-order hold between control steps).
@@ -82,16 +72,18 @@ class Scenario:
     """
 
     arm: Arm = dataclasses.field(default_factory=puma560)
-    q0: jax.Array = dataclasses.field(default_factory=lambda: jnp.array([QN, QN]))
-    left_base: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(3))
-    hand_distance: jax.Array = 0.48
-    ball: Ball = dataclasses.field(default_factory=Ball)
-    trajectory: MinimumJerk = dataclasses.field(default_factory=MinimumJerk)
-    vibration: Vibration = dataclasses.field(default_factory=Vibration)
-    push: Push = dataclasses.field(default_factory=Push)
-    controller: Controller = dataclasses.field(default_factory=Controller)
-    limits: Limits = dataclasses.field(default_factory=Limits)
-    control_dt: jax.Array = 1e-3
+    q0: jax.Array = param(unit="rad", low=-4 * np.pi, high=4 * np.pi, low_open=True,
+                          high_open=True, shape=(2, "n"), factory=lambda: jnp.array([QN, QN]))
+    left_base: jax.Array = param(unit="m", low=-1e3, high=1e3, low_open=True, high_open=True,
+                                 shape=(3,), factory=lambda: jnp.zeros(3))
+    hand_distance: jax.Array = param(0.48, unit="m", low=0.0, low_open=True)
+    ball: Ball = _part(Ball)
+    trajectory: MinimumJerk = _part(MinimumJerk)
+    vibration: Vibration = _part(Vibration)
+    push: Push = _part(Push)
+    controller: Controller = _part(Controller)
+    limits: Limits = _part(Limits)
+    control_dt: jax.Array = param(1e-3, unit="s", low=0.0, high=0.05, low_open=True)
     n_steps: int = dataclasses.field(default=4800, metadata=dict(static=True))
     substeps: int = dataclasses.field(default=1, metadata=dict(static=True))
 
@@ -207,6 +199,10 @@ def _steps_for(sc: Scenario) -> int:
 _STATIC = ("n_steps", "substeps")
 
 
+#: the methods the step calls on a law (adaptation.Law) or a disturbance (disturbance.*).
+_PROTOCOL_METHODS = ("init", "update", "force", "terms", "forces", "torque")
+
+
 def _check_replacement(sc, path: str, value) -> None:
     """What ``Scenario.replace`` accepts for ``path``: a sub-model of the same type where a
     sub-model sits, a string or int for a static field, else a real number or array (an array
@@ -225,6 +221,11 @@ def _check_replacement(sc, path: str, value) -> None:
     if field.metadata.get("static"):
         return  # choices and sizes: validate() checks them
     if dataclasses.is_dataclass(old):
+        # a law or a disturbance may be replaced by any model with the methods the step calls
+        protocol = [m for m in _PROTOCOL_METHODS if callable(getattr(old, m, None))]
+        if protocol and dataclasses.is_dataclass(value) and all(
+                callable(getattr(value, m, None)) for m in protocol):
+            return
         if not isinstance(value, type(old)):
             raise ValueError(f"{name} must be a {type(old).__name__}, got "
                              f"{type(value).__name__} {value!r:.60}")
@@ -329,25 +330,15 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
 # --------------------------------------------------------------------------- validation
 
 
+def _traced(*xs) -> bool:
+    return fields.traced(*xs)
+
+
 def _values(x):
     return np.asarray(x, dtype=float)
 
 
-def _traced(*xs) -> bool:
-    """True when a value is a tracer (inside ``jax.jit``): it is checked by value later, when
-    the caller's call is concrete (``evaluate`` validates concrete scenarios)."""
-    return any(isinstance(x, jax.core.Tracer) for x in xs)
-
-
-def _require(name, x, ok, allowed):
-    if _traced(x):
-        return
-    x = _values(x)
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{name} must be finite, got {x}")
-    if not np.all(ok(x)):
-        bad = x[~ok(x)] if x.ndim else x
-        raise ValueError(f"{name} = {np.ravel(bad)[0]:g} is out of range: allowed {allowed}")
+_require = require
 
 
 def _require_shape(name, x, shape):
@@ -375,116 +366,63 @@ def _validate_arm(arm: Arm):
         )
 
 
-def _validate_law(prefix, law: adaptation.AdaptiveLaw, n):
-    if law.form not in adaptation.FORMS:
-        raise ValueError(f"{prefix}.form must be one of {adaptation.FORMS}, got {law.form!r}")
-    if law.product not in adaptation.PRODUCTS:
-        raise ValueError(f"{prefix}.product must be one of {adaptation.PRODUCTS}, got "
-                         f"{law.product!r}")
-    size = 6 if prefix.endswith("task") else n
-    for f in ("q_force", "q_stiffness", "q_damping", "mask"):
-        _require_shape(f"{prefix}.{f}", getattr(law, f), (size,))
-        _require(f"{prefix}.{f}", getattr(law, f), lambda v: v >= 0, "[0, inf) per entry")
-    _require(f"{prefix}.a", law.a, lambda v: v >= 0, "[0, inf)")
-    _require(f"{prefix}.b", law.b, lambda v: v >= 0, "[0, inf)")
+def _validate_resolution(sc: Scenario, name: str, dist) -> None:
+    """A disturbance with a ``frequency`` must be resolved by the physics step."""
+    if not hasattr(dist, "frequency") or _traced(sc.control_dt, dist.frequency):
+        return
+    h = _values(sc.control_dt) / sc.substeps
+    fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
+    f = _values(dist.frequency)
+    if np.any(f > fmax):
+        need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
+        raise ValueError(
+            f"Scenario.{name}.frequency = {np.max(f):g} Hz cannot be resolved by the physics "
+            f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
+            f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
+        )
 
 
-#: fields that hold one number per scenario (shape () unless batched).
-SCALAR_FIELDS = ("hand_distance", "control_dt", "ball.mass", "ball.stiffness", "ball.damping",
-                 "ball.natural_length", "ball.radius", "trajectory.duration",
-                 "vibration.amplitude", "vibration.frequency", "push.amplitude",
-                 "push.frequency", "controller.kappa", "controller.task.a", "controller.task.b",
-                 "controller.joint.a", "controller.joint.b", "limits.max_joint_speed",
-                 "limits.max_position_error", "arm.coulomb_velocity")
+def scalar_fields(sc: Scenario | None = None) -> tuple[str, ...]:
+    """Dotted paths of the fields of ``sc`` (default ``Scenario()``) that hold one number per
+    scenario (shape () unless batched), from the fields' declarations."""
+    return tuple(fields.scalar_paths(Scenario() if sc is None else sc)) + (
+        "arm.coulomb_velocity",)
+
+
+def __getattr__(name):
+    if name == "SCALAR_FIELDS":  # built on first use: importing jaxbiman creates no arrays
+        return scalar_fields()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
     """Check every value of a scenario; raise ``ValueError`` naming field, value and range.
 
-    Works on concrete leaves; ``batched=True`` accepts leading batch axes (as built by
-    ``sweep.batched_scenario``), otherwise every scalar field must have shape (). Returns the
-    scenario for chaining.
+    A walk over the fields' declarations (:mod:`jaxbiman.fields`: unit, shape, range, choices)
+    plus the few checks across fields. Works on concrete leaves; ``batched=True`` accepts
+    leading batch axes (as built by ``sweep.batched_scenario``), otherwise every field must
+    have its declared shape exactly. Returns the scenario for chaining.
     """
     if not isinstance(sc, Scenario):
         raise TypeError(f"expected a jaxbiman Scenario, got {type(sc).__name__}")
-    if not batched:
-        for path in SCALAR_FIELDS:
-            shape = np.shape(get_path(sc, path))
-            if shape != ():
-                raise ValueError(f"Scenario.{path} must be a scalar (shape ()), got shape "
-                                 f"{shape}; for many values use run_sweep or jax.vmap")
+    for name in _STATIC:
+        value = getattr(sc, name)
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"Scenario.{name} = {value!r} is out of range: allowed int >= 1")
+    if not batched and np.shape(sc.arm.coulomb_velocity) != ():
+        raise ValueError(f"Scenario.arm.coulomb_velocity must be a scalar (shape ()), got "
+                         f"shape {np.shape(sc.arm.coulomb_velocity)}; for many values use "
+                         f"run_sweep or jax.vmap")
     _validate_arm(sc.arm)
-    n = sc.arm.d.shape[-1]
-    _require_shape("Scenario.q0", sc.q0, (2, n))
-    _require("Scenario.q0", sc.q0, lambda q: np.abs(q) < 4 * np.pi, "(-4 pi, 4 pi) rad")
-    _require_shape("Scenario.left_base", sc.left_base, (3,))
-    _require("Scenario.left_base", sc.left_base, lambda v: np.abs(v) < 1e3, "(-1e3, 1e3) m")
-    b = sc.ball
-    _require("Scenario.ball.mass", b.mass, lambda v: v > 0, "(0, inf) kg")
-    _require("Scenario.ball.stiffness", b.stiffness, lambda v: v >= 0, "[0, inf) N/m")
-    _require("Scenario.ball.damping", b.damping, lambda v: v >= 0, "[0, inf) N s/m")
-    _require("Scenario.ball.natural_length", b.natural_length, lambda v: v > 0, "(0, inf) m")
-    _require("Scenario.ball.radius", b.radius, lambda v: v > 0, "(0, inf) m")
-    _require("Scenario.hand_distance", sc.hand_distance, lambda v: v > 0, "(0, 2r) m")
-    if not _traced(b.radius, sc.hand_distance) and np.any(
-            _values(sc.hand_distance) >= 2 * _values(b.radius)):
-        p, two_r = np.broadcast_arrays(_values(sc.hand_distance), 2 * _values(b.radius))
+    fields.check(sc, "Scenario", {"n": sc.arm.d.shape[-1]}, batched)
+    if not _traced(sc.ball.radius, sc.hand_distance) and np.any(
+            _values(sc.hand_distance) >= 2 * _values(sc.ball.radius)):
+        p, two_r = np.broadcast_arrays(_values(sc.hand_distance), 2 * _values(sc.ball.radius))
         i = np.argmax(np.ravel(p >= two_r))
         raise ValueError(
             f"Scenario.hand_distance = {np.ravel(p)[i]:g} m is out of range: allowed (0, 2r) = "
             f"(0, {np.ravel(two_r)[i]:g}) m, or the ball is dropped at once"
         )
-    tr = sc.trajectory
-    if tr.profile not in trajectory.PROFILES:
-        raise ValueError(f"Scenario.trajectory.profile must be one of {trajectory.PROFILES}, "
-                         f"got {tr.profile!r}")
-    _require("Scenario.trajectory.duration", tr.duration, lambda v: v > 0, "(0, inf) s")
-    _require_shape("Scenario.trajectory.displacement", tr.displacement, (3,))
-    _require("Scenario.trajectory.displacement", tr.displacement, lambda v: np.abs(v) < 10,
-             "(-10, 10) m per axis")
-    _require("Scenario.control_dt", sc.control_dt, lambda v: (v > 0) & (v <= 0.05), "(0, 0.05] s")
-    if not isinstance(sc.n_steps, int) or sc.n_steps < 1:
-        raise ValueError(f"Scenario.n_steps = {sc.n_steps!r} is out of range: allowed int >= 1")
-    if not isinstance(sc.substeps, int) or sc.substeps < 1:
-        raise ValueError(f"Scenario.substeps = {sc.substeps!r} is out of range: allowed int >= 1")
-    for name, dist in (("vibration", sc.vibration), ("push", sc.push)):
-        _require(f"Scenario.{name}.amplitude", dist.amplitude, lambda v: v >= 0, "[0, inf) N")
-        _require(f"Scenario.{name}.frequency", dist.frequency, lambda v: v >= 0, "[0, inf) Hz")
-        if _traced(sc.control_dt, dist.frequency):
-            continue
-        h = _values(sc.control_dt) / sc.substeps
-        fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
-        f = _values(dist.frequency)
-        if np.any(f > fmax):
-            need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
-            raise ValueError(
-                f"Scenario.{name}.frequency = {np.max(f):g} Hz cannot be resolved by the physics "
-                f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
-                f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
-            )
-    _require_shape("Scenario.push.direction", sc.push.direction, (6,))
-    _require("Scenario.push.direction", sc.push.direction, lambda v: np.abs(v) <= 1e3,
-             "finite, |value| <= 1e3")
-    _require_shape("Scenario.push.joint_mask", sc.push.joint_mask, (n,))
-    _require("Scenario.push.joint_mask", sc.push.joint_mask, lambda v: (v >= 0) & (v <= 1),
-             "[0, 1] per joint")
-    if sc.push.point not in ("end_effector", "elbow"):
-        raise ValueError(f"Scenario.push.point must be 'end_effector' or 'elbow', "
-                         f"got {sc.push.point!r}")
-    c = sc.controller
-    _require("Scenario.controller.kappa", c.kappa, lambda v: v > 0, "(0, inf) 1/s")
-    _require_shape("Scenario.controller.margin", c.margin, (n,))
-    _require("Scenario.controller.margin", c.margin, lambda v: v >= 0, "[0, inf) per entry")
-    if c.margin_space not in control.MARGIN_SPACES:
-        raise ValueError(f"Scenario.controller.margin_space must be one of "
-                         f"{control.MARGIN_SPACES}, got {c.margin_space!r}")
-    if c.right_reference not in control.RIGHT_REFERENCES:
-        raise ValueError(f"Scenario.controller.right_reference must be one of "
-                         f"{control.RIGHT_REFERENCES}, got {c.right_reference!r}")
-    _validate_law("Scenario.controller.task", c.task, n)
-    _validate_law("Scenario.controller.joint", c.joint, n)
-    _require("Scenario.limits.max_joint_speed", sc.limits.max_joint_speed, lambda v: v > 0,
-             "(0, inf) rad/s")
-    _require("Scenario.limits.max_position_error", sc.limits.max_position_error, lambda v: v > 0,
-             "(0, inf) m")
+    _validate_resolution(sc, "vibration", sc.vibration)
+    _validate_resolution(sc, "push", sc.push)
     return sc

@@ -5,6 +5,12 @@ Timing: the controller runs every ``control_dt`` and its torque is held (zero-or
 pass (:func:`jaxbiman.robot.arm_terms`) per arm, shared with the controller on the first
 substep; the state carries only what cannot be derived (q, qd, ball, adapted terms).
 
+The reference step is staged with the fast kernels' stage names (:func:`references`,
+:func:`sensing`, :func:`task_errors`, :func:`controls`, :func:`physics`,
+:func:`check_failure`, :func:`log_row`); each stage calls the models' own code (``control``,
+``adaptation`` via the scenario's laws, ``dynamics``, ``failure``, ``metrics``), which the fast
+engine runs too, on :class:`~jaxbiman.algebra.Vec`.
+
 Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
 *unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
 the scan with their time; afterwards the state is frozen (after an instability at the last state
@@ -19,20 +25,18 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import control, metrics, robot, trajectory
-from .disturbance import external_torque, internal_forces
+from . import control, dynamics, failure, metrics, robot, trajectory
+from .algebra import diagonal
+from .failure import FAILURE_NAMES
 from .kernels import step as _kernel
 from .linalg import mv as _mv
 from .linalg import spd_solve
-from .metrics import FAILURE_NAMES
-from .payload import BallState, hand_forces
+from .payload import BallState
 from .scenarios import Scenario, validate
 from .trees import is_concrete, is_vmapped
 
 __all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "reference_step",
            "rollout", "evaluate"]
-
-_DROPPED, _UNSTABLE = 1, 2  # codes of metrics.FAILURE_NAMES
 
 _AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
 
@@ -116,7 +120,7 @@ def initial_state(sc: Scenario) -> SimState:
     dtype = jnp.result_type(sc.q0)
     su = _setup(sc)
     n = sc.arm.n
-    ctrl0 = control.init(n, dtype)
+    ctrl0 = control.init(sc.controller, n, dtype)
     ctrl0 = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), ctrl0)
     ball = BallState(0.5 * (su.x0[0] + su.x0[1]), jnp.zeros(3, dtype))
     return SimState(
@@ -135,148 +139,166 @@ def _terms(sc: Scenario, q):
     return jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, q)
 
 
-def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None, coriolis=None):
-    """One semi-implicit Euler step of both arms and the ball under held torques tau_u.
+# ----------------------------------------------------------------- the reference step, staged
+# Stage names as in the fast kernels (jaxbiman.kernels.step); the maths of every model comes
+# from its module (control, adaptation, payload, disturbance, dynamics, failure, metrics),
+# which the fast engine runs too. Arms are the leading axis 2 here (jax.vmap over them).
 
-    ``terms`` (kinematics at q) and ``coriolis`` (2, n) = C(q, qd) qd are passed when the
-    caller has them already (the first substep shares the controller's)."""
+
+class Reference(NamedTuple):
+    """Stage 1: task and joint references of both arms at t (leading axis 2)."""
+
+    x: jax.Array  # (2, 3) m
+    xd: jax.Array  # (2, 6)
+    R: jax.Array  # (2, 3, 3)
+    joint: trajectory.JointReference  # (2, n) each
+    q_next: jax.Array  # (2, n) q* predicted for the next step
+
+
+def references(sc: Scenario, su: _Setup, q_pred, t) -> Reference:
+    """The hands' planned task references, eqs. (9)-(10), and each arm's joint reference
+    step, eqs. (11)-(12)."""
+    eye = jnp.eye(3, dtype=q_pred.dtype)
+    q_next, joint = jax.vmap(
+        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None)
+    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, sc.control_dt, q_pred, t)
+    x, v, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(sc.trajectory,
+                                                                            su.x0, t)
+    return Reference(x, jnp.concatenate([v, jnp.zeros_like(v)], axis=-1), su.R0, joint, q_next)
+
+
+class Sensed(NamedTuple):
+    """Stage 2: kinematics and dynamics of both arms at the measured state."""
+
+    terms: robot.ArmTerms  # leading axis 2
+    x: jax.Array  # (2, 3) hand positions, world, m
+    R: jax.Array  # (2, 3, 3)
+    xd: jax.Array  # (2, 6) hand twists
+
+
+def sensing(sc: Scenario, su: _Setup, q, qd) -> Sensed:
+    """Forward kinematics, Jacobian, M and G of both arms at (q, qd)."""
+    terms = _terms(sc, q)
+    return Sensed(terms, su.bases + terms.origins[:, -1], terms.rotations[:, -1],
+                  _mv(terms.jacobian, qd))
+
+
+def task_errors(sc: Scenario, su: _Setup, state: SimState, ref: Reference, sensed: Sensed):
+    """The hands' references of eq. (13) (planned or leader-follower) and the errors of both
+    arms, eqs. (16), (19)."""
+    x_ref, xd_ref, R_ref = control.hand_references(
+        sc.controller, ref.x, ref.xd, ref.R, sensed.x, sensed.xd, sensed.R, su.x0,
+        su.R0[0].T @ su.R0[1], jnp.matmul)
+    stack = lambda pair: jnp.stack(pair)
+    return jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
+        sc.controller.kappa, state.q, state.qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R,
+        sensed.xd, stack(x_ref), stack(R_ref), stack(xd_ref)), stack(x_ref), stack(xd_ref)
+
+
+def controls(sc: Scenario, state: SimState, sensed: Sensed, err, ref: Reference):
+    """Both laws and the torques of both arms (``control.step``), with C qd* by polarisation;
+    also returns C qd for the physics."""
+    joint = ref.joint
+    # h(w) = C(q, qd) w at w = qd + qd*, qd, qd*: C qd* by polarisation, C qd for the physics
+    speeds = jnp.stack([state.qd + joint.qd, state.qd, joint.qd], axis=1)  # (2, 3, n)
+    vp = jax.vmap(lambda tm, w: jax.vmap(tm.velocity_product)(w))(sensed.terms, speeds)
+    coriolis_ref = 0.5 * (vp[:, 0] - vp[:, 1] - vp[:, 2])
+    t = sensed.terms
+    ctrl_new, torques = jax.vmap(control.step, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, None))(
+        sc.controller, state.control, err, t.mass, coriolis_ref, t.gravity, t.jacobian,
+        joint.qd, joint.qdd, sc.control_dt)
+    return ctrl_new, torques, vp[:, 1]
+
+
+def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None, coriolis=None):
+    """One semi-implicit Euler step of both arms and the ball under held torques tau_u
+    (``dynamics``); ``terms`` and ``coriolis`` (2, n) = C qd when the caller has them."""
     if terms is None:
         terms = _terms(sc, q)
     J = terms.jacobian  # (2, 6, n), world = base orientation
-    x = su.bases + terms.origins[:, -1]
-    v = _mv(J[:, :3, :], qd)
-    f_left, f_right, ball_acc = hand_forces(sc.ball, ball, x[0], x[1], v[0], v[1], su.axis)
-    vib_left, vib_right = internal_forces(sc.vibration, t, su.axis)  # eqs. (24)-(25)
-    f_hand = jnp.stack([f_left + vib_left, f_right + vib_right])
-    tau_hand = jnp.sum(J[:, :3, :] * f_hand[:, :, None], axis=1)  # J^T F, f in eq. (6)
-    if sc.push.point == "elbow":
-        j_push = jax.vmap(lambda tm: tm.point_jacobian(2))(terms)
-    else:
-        j_push = J
-    tau_ext = jax.vmap(external_torque, in_axes=(None, None, 0))(sc.push, t, j_push)  # eq. (30)
+    f_hand, ball_acc = dynamics.hand_wrenches(sc.ball, sc.vibration, ball,
+                                              su.bases + terms.origins[:, -1],
+                                              _mv(J[:, :3, :], qd), su.axis, t)
     if coriolis is None:
         coriolis = jax.vmap(robot.ArmTerms.velocity_product)(terms, qd)
     friction = jax.vmap(robot.friction_torque, in_axes=(None, 0))(sc.arm, qd)
-    rhs = tau_u + tau_hand + tau_ext - coriolis - terms.gravity - friction  # eq. (6)
-    qdd = spd_solve(terms.mass, rhs)
-    qd_new = qd + h * qdd
-    q_new = q + h * qd_new
-    bv = ball.velocity + h * ball_acc
-    ball_new = BallState(ball.position + h * bv, bv)
-    return q_new, qd_new, ball_new, f_hand
+
+    def accel(tm, f, tau, cq, fr):
+        jac = lambda link: tm.jacobian if link is None else tm.point_jacobian(link)
+        return dynamics.joint_acceleration(sc.push, t, jac, tm.jacobian, f, tau, cq,
+                                           tm.gravity, fr, lambda b: spd_solve(tm.mass, b))
+
+    qdd = jax.vmap(accel)(terms, jnp.stack(f_hand), tau_u, coriolis, friction)
+    q_new, qd_new = dynamics.euler(q, qd, qdd, h)
+    return q_new, qd_new, dynamics.ball_euler(ball, ball_acc, h), jnp.stack(f_hand)
+
+
+def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed, coriolis):
+    """``substeps`` physics steps under the held torques (the first reuses the controller's
+    kinematics); returns (q, qd, ball) after the period and the first substep's hand forces."""
+    h = sc.control_dt / sc.substeps
+
+    def sub(carry, j, terms=None, coriolis=None):
+        *new, f_hand = _physics_step(sc, su, *carry, tau_u, t + j * h, h, terms, coriolis)
+        return tuple(new), f_hand
+
+    carry, f_hand = sub((state.q, state.qd, state.ball), 0, sensed.terms, coriolis)
+    if sc.substeps > 1:
+        steps = jnp.arange(1, sc.substeps, dtype=state.q.dtype)
+        carry, _ = jax.lax.scan(sub, carry, steps)
+    return (*carry, f_hand)
+
+
+def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t) -> SimState:
+    """Drop and instability checks after the period (``failure.detect``), then freezing: after
+    an instability the last state within the limits is kept. ``candidate`` is (q, qd, ball,
+    control) after the period; the new state's reference is set by the caller."""
+    q_new, qd_new, ball_new, _ = candidate
+    hands = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
+    v = failure.detect(sc.limits, sc.ball.radius, state.alive, (q_new, qd_new, ball_new),
+                       qd_new, hands, err.e_x)
+    old = (state.q, state.qd, state.ball, state.control)
+    kept = jax.tree_util.tree_map(lambda a, b: jnp.where(v.accept, a, b), candidate, old)
+    return SimState(*kept, reference=state.reference, alive=v.alive,
+                    failure=jnp.where(v.failed_now, v.code, state.failure),
+                    failure_time=jnp.where(v.failed_now, t + sc.control_dt,
+                                           state.failure_time))
+
+
+def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, err, x_ref,
+            xd_ref, ctrl_new, torques, f_hand, t) -> Log:
+    """The :class:`Log` row of the step (the state at t, what the controller did)."""
+    task = jax.vmap(sc.controller.task.terms, axis_size=2)(ctrl_new.task)
+    joint = jax.vmap(sc.controller.joint.terms, axis_size=2)(ctrl_new.joint)
+    return Log(
+        t=t, dt=jnp.asarray(sc.control_dt, state.q.dtype), q=state.q, q_ref=ref.joint.q,
+        qd=state.qd, qd_ref=ref.joint.qd, x=sensed.x, x_ref=x_ref, xd=sensed.xd, xd_ref=xd_ref,
+        e_x=err.e_x, eps_x=err.eps_x, eps=err.eps, force=task.force,
+        stiffness_diag=diagonal(task.stiffness), damping_diag=diagonal(task.damping),
+        joint_force=joint.force, joint_stiffness_diag=diagonal(joint.stiffness),
+        joint_damping_diag=diagonal(joint.damping), tau=torques.total,
+        tau_basic=torques.basic, tau_task=torques.task, tau_joint=torques.joint,
+        hand_force=f_hand, hand_distance=jnp.linalg.norm(sensed.x[1] - sensed.x[0]),
+        ball_position=state.ball.position, alive=state.alive, failure=new.failure)
 
 
 def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
-    """Control period k: reference, errors, adaptation, torques, physics, failure, log row.
+    """Control period k: references, sensing, controls, physics, failure, log row.
 
     The readable array formulation, kept as the reference that the fast kernels
     (:func:`jaxbiman.kernels.step.control_step`) equal; ``su`` is the rollout's setup.
     Returns ``(new_state, row)`` with ``row`` a :class:`Log` row."""
-    dt = sc.control_dt
-    t = k * dt
-    eye = jnp.eye(3, dtype=state.q.dtype)
-    reference_next, ref = jax.vmap(
-        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None)
-    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, dt, state.reference, t)  # eqs. (11)-(12)
-    terms = _terms(sc, state.q)
-    # task reference, eqs. (9), (13): every hand follows its start pose plus the same path
-    x_ref, v_ref, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(
-        sc.trajectory, su.x0, t
-    )
-    xd_ref = jnp.concatenate([v_ref, jnp.zeros_like(v_ref)], axis=-1)
-    x = su.bases + terms.origins[:, -1]
-    R = terms.rotations[:, -1]
-    xd = _mv(terms.jacobian, state.qd)
-    R_ref = su.R0
-    if sc.controller.right_reference == "measured":
-        # eq. (13) with the measured left hand (leader-follower): X*_R keeps the start offset
-        # and relative orientation to the left hand, Xdot*_R is the left hand's twist
-        x_ref = x_ref.at[1].set(x[0] + su.x0[1] - su.x0[0])
-        xd_ref = xd_ref.at[1].set(xd[0])
-        R_ref = R_ref.at[1].set(R[0] @ su.R0[0].T @ su.R0[1])
-    err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
-        sc.controller.kappa, state.q, state.qd, ref.q, ref.qd, x, R, xd, x_ref, R_ref, xd_ref
-    )
-    # h(w) = C(q, qd) w at w = qd + qd*, qd, qd*: C qd* by polarisation, C qd for the physics
-    speeds = jnp.stack([state.qd + ref.qd, state.qd, ref.qd], axis=1)  # (2, 3, n)
-    vp = jax.vmap(lambda tm, w: jax.vmap(tm.velocity_product)(w))(terms, speeds)
-    coriolis_ref = 0.5 * (vp[:, 0] - vp[:, 1] - vp[:, 2])
-    ctrl_new, torques = jax.vmap(control.step, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, None))(
-        sc.controller, state.control, err, terms.mass, coriolis_ref, terms.gravity,
-        terms.jacobian, ref.qd, ref.qdd, dt
-    )
-
-    h = dt / sc.substeps
-
-    def sub(carry, j, terms=None, coriolis=None):
-        *new, f_hand = _physics_step(sc, su, *carry, torques.total, t + j * h, h, terms,
-                                     coriolis)
-        return tuple(new), f_hand
-
-    carry, f_hand_now = sub((state.q, state.qd, state.ball), 0, terms, vp[:, 1])
-    if sc.substeps > 1:
-        steps = jnp.arange(1, sc.substeps, dtype=state.q.dtype)
-        carry, _ = jax.lax.scan(sub, carry, steps)
-    q_new, qd_new, ball_new = carry
-
-    # failure detection (after the physics of this period; hand positions by forward kinematics)
-    x_new = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
-    distance_new = jnp.linalg.norm(x_new[1] - x_new[0])
-    finite = jnp.all(jnp.isfinite(q_new)) & jnp.all(jnp.isfinite(qd_new))
-    finite &= jnp.all(jnp.isfinite(ball_new.position)) & jnp.all(jnp.isfinite(ball_new.velocity))
-    pos_err = jnp.linalg.norm(err.e_x[:, :3], axis=-1)
-    unstable = (~finite) | (jnp.max(jnp.abs(qd_new)) > sc.limits.max_joint_speed)
-    unstable |= jnp.max(pos_err) > sc.limits.max_position_error
-    dropped = distance_new >= 2 * sc.ball.radius
-    failed_now = state.alive & (unstable | dropped)
-    code = jnp.where(unstable, _UNSTABLE, _DROPPED).astype(jnp.int32)
-    # keep the last state within the limits: a blown-up state, even a finite one, would feed
-    # inf/nan into the frozen steps' derivatives and so into every gradient (issue 8)
-    accept = state.alive & ~unstable
-
-    candidate = (q_new, qd_new, ball_new, ctrl_new)
-    old = (state.q, state.qd, state.ball, state.control)
-    kept = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), candidate, old)
-    new_state = SimState(
-        *kept,
-        reference=reference_next,
-        alive=state.alive & ~(unstable | dropped),
-        failure=jnp.where(failed_now, code, state.failure),
-        failure_time=jnp.where(failed_now, t + dt, state.failure_time),
-    )
-
-    diag = lambda m: jnp.diagonal(m, axis1=-2, axis2=-1)
-    row = Log(
-        t=t,
-        dt=jnp.asarray(dt, state.q.dtype),
-        q=state.q,
-        q_ref=ref.q,
-        qd=state.qd,
-        qd_ref=ref.qd,
-        x=x,
-        x_ref=x_ref,
-        xd=xd,
-        xd_ref=xd_ref,
-        e_x=err.e_x,
-        eps_x=err.eps_x,
-        eps=err.eps,
-        force=ctrl_new.task.force,
-        stiffness_diag=diag(ctrl_new.task.stiffness),
-        damping_diag=diag(ctrl_new.task.damping),
-        joint_force=ctrl_new.joint.force,
-        joint_stiffness_diag=diag(ctrl_new.joint.stiffness),
-        joint_damping_diag=diag(ctrl_new.joint.damping),
-        tau=torques.total,
-        tau_basic=torques.basic,
-        tau_task=torques.task,
-        tau_joint=torques.joint,
-        hand_force=f_hand_now,
-        hand_distance=jnp.linalg.norm(x[1] - x[0]),
-        ball_position=state.ball.position,
-        alive=state.alive,
-        failure=new_state.failure,
-    )
-    return new_state, row
+    t = k * sc.control_dt
+    ref = references(sc, su, state.reference, t)
+    sensed = sensing(sc, su, state.q, state.qd)
+    err, x_ref, xd_ref = task_errors(sc, su, state, ref, sensed)
+    ctrl_new, torques, coriolis = controls(sc, state, sensed, err, ref)
+    q_new, qd_new, ball_new, f_hand = physics(sc, su, state, torques.total, t, sensed,
+                                              coriolis)
+    new = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new), err, t)
+    new = new._replace(reference=ref.q_next)
+    return new, log_row(sc, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques,
+                        f_hand, t)
 
 
 def _scan_inputs(sc: Scenario):
@@ -299,7 +321,7 @@ def _fast_scan(sc: Scenario, body, carry0, state0: SimState):
 
     def step(carry, k):
         state, acc = carry
-        state, row = _kernel.control_step(prep, state, k)
+        state, row = _kernel.control_step(prep, state, k, Log)
         acc, out = body(row, acc)
         return (state, acc), out
 
@@ -312,7 +334,7 @@ def _rollout(sc: Scenario, engine: str = "fast"):
         return jax.lax.scan(lambda s, k: reference_step(sc, su, s, k), initial_state(sc),
                             _scan_inputs(sc))
     state0 = initial_state(sc)
-    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row, Log)), (),
+    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row)), (),
                               state0)
     (state, _), log = jax.lax.scan(step, carry0, _scan_inputs(sc))
     return _kernel.from_state(state, state0), log

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import robot
+from .fields import choice, param
 from .linalg import cho_solve, cholesky, mtv
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "task_reference",
     "joint_reference",
     "joint_reference_step",
+    "resolved_rates",
 ]
 
 PROFILES = ("out_and_back", "move_and_hold", "full_period")
@@ -45,11 +47,11 @@ class MinimumJerk:
         profile: static, one of :data:`PROFILES`.
     """
 
-    duration: jax.Array = 4.8
-    displacement: jax.Array = dataclasses.field(
-        default_factory=lambda: jnp.array([0.0, -0.2, 0.0])
-    )
-    profile: str = dataclasses.field(default="out_and_back", metadata=dict(static=True))
+    duration: jax.Array = param(4.8, unit="s", low=0.0, low_open=True)
+    displacement: jax.Array = param(unit="m per axis", low=-10.0, high=10.0, low_open=True,
+                                    high_open=True, shape=(3,),
+                                    factory=lambda: jnp.array([0.0, -0.2, 0.0]))
+    profile: str = choice("out_and_back", PROFILES)
 
 
 def minimum_jerk(s):
@@ -133,10 +135,19 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
     factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
     solve = lambda x: cho_solve(factor, mtv(J, x))
+    return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),
+                          pose_err, jnp.concatenate([Rb.T @ v, zeros]),
+                          jnp.concatenate([Rb.T @ a, zeros]), dt)
+
+
+def resolved_rates(q_pred, solve, jdot_times, pose_err, xd, xdd, dt):
+    """The joint reference step of eqs. (11)-(12) given the engine's J^-1 (``solve``, (6,) ->
+    (n,)) and Jdot w (``jdot_times``, (n,) -> (6,)) at q_pred; pose_err, xd, xdd (6,).
+
+    Returns ``(q_pred_next, JointReference(q, qd, qdd))``; both engines run it."""
     q = q_pred + solve(pose_err)  # Newton correction of the drift
-    qd = solve(jnp.concatenate([Rb.T @ v, zeros]))  # eq. (11)
-    xdd = jnp.concatenate([Rb.T @ a, zeros])
-    qdd = solve(xdd - robot.jacobian_rate_times(frames, qd))  # eq. (12)
+    qd = solve(xd)  # eq. (11)
+    qdd = solve(xdd - jdot_times(qd))  # eq. (12)
     return q + dt * qd + 0.5 * dt**2 * qdd, JointReference(q, qd, qdd)
 
 

@@ -11,9 +11,9 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import control, robot, simulate, sweep
+from jaxbiman.algebra import merge, split
 from jaxbiman.kernels import arm as K
 from jaxbiman.kernels import tuples, xla
-from jaxbiman.kernels.step import errors as fast_errors
 
 RTOL = 1e-12
 
@@ -97,19 +97,22 @@ def test_small_solves_equal_numpy():
                np.cross(b[:3], b[3:])) < RTOL
 
 
-def test_errors_equal_control_errors():
+def test_control_errors_give_the_same_numbers_in_both_layouts():
+    """control.errors is the one definition: on arrays and on the kernels' Vec layout (with
+    their rotation error) it gives the same numbers."""
     rng = np.random.default_rng(5)
     v = [jnp.asarray(rng.normal(size=s)) for s in [(6,), (6,), (6,), (6,), (3,), (6,), (3,),
                                                    (6,)]]
     R, R_ref = (jnp.asarray(np.linalg.qr(rng.normal(size=(3, 3)))[0]) for _ in range(2))
     q, qd, q_ref, qd_ref, x, xd, x_ref, xd_ref = v
     ref = control.errors(20.0, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref)
-    cols = lambda M: tuple(tuples.split(M[:, i]) for i in range(3))
-    s = tuples.split
-    fast = fast_errors(20.0, s(q), s(qd), s(q_ref), s(qd_ref), s(x), cols(R), s(xd), s(x_ref),
-                       cols(R_ref), s(xd_ref))
+    cols = lambda M: tuple(split(M[:, i]) for i in range(3))
+    s = split
+    fast = control.errors(20.0, s(q), s(qd), s(q_ref), s(qd_ref), s(x), cols(R), s(xd),
+                          s(x_ref), cols(R_ref), s(xd_ref),
+                          rotation_error=lambda a, b: split(merge(K.rotation_error(a, b))))
     for name in ref._fields:
-        assert rel(tuples.merge(getattr(fast, name)), getattr(ref, name)) < RTOL, name
+        assert rel(merge(getattr(fast, name)), getattr(ref, name)) < RTOL, name
 
 
 SHORT = 150
@@ -230,3 +233,49 @@ def test_arm_kernels_equal_pinocchio(states, fast_terms):
         assert rel(f["mass"], M) < 1e-10
         assert rel(f["gravity"], G) < 1e-10
         assert rel(f["h_qd"], h) < 1e-10
+
+
+LEAF_STEPS = 40
+#: leaves that cannot move a 40-step hybrid_external log, each for a stated reason: the smooth
+#: Coulomb sign's scale (the default arm has no friction), the joint limits (data for users,
+#: not in the dynamics), the ball radius and the failure limits (thresholds not reached).
+IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".ball.radius", ".limits.max_joint_speed",
+               ".limits.max_position_error"}
+
+
+def test_every_scenario_leaf_moves_both_engines_the_same_way():
+    """Perturb every numeric leaf of a Scenario, found by walking the tree (so a new field is
+    covered without editing this test), one leaf per batch element: both engines must give
+    the same log for each. A leaf that one engine ignored would move only the other's."""
+    base = jb.paper_scenario("hybrid_external", n_steps=LEAF_STEPS)
+    paths, leaves = zip(*jax.tree_util.tree_flatten_with_path(base)[0], strict=True)
+    treedef = jax.tree_util.tree_structure(base)
+    numeric = [i for i, x in enumerate(leaves) if jnp.issubdtype(jnp.result_type(x),
+                                                                 jnp.floating)]
+    B = len(numeric) + 1  # element 0: the base itself
+
+    def batch(i, x):
+        x = jnp.asarray(x)
+        stacked = jnp.broadcast_to(x, (B,) + x.shape)
+        if i not in numeric:
+            return stacked
+        j = numeric.index(i) + 1
+        return stacked.at[j].set(x * (1 + 1e-3) + 1e-4)
+
+    batched = jax.tree_util.tree_unflatten(treedef, [batch(i, x) for i, x in enumerate(leaves)])
+    run = {eng: jax.jit(jax.vmap(lambda s, eng=eng: simulate.rollout(s, engine=eng)))(batched)
+           for eng in ("fast", "reference")}
+    idle = set()
+    for j, i in enumerate(numeric, start=1):
+        name = jax.tree_util.keystr(paths[i])
+        changed = False
+        for field in run["reference"]._fields:
+            f = np.asarray(getattr(run["fast"], field)[j], float)
+            r = np.asarray(getattr(run["reference"], field)[j], float)
+            r0 = np.asarray(getattr(run["reference"], field)[0], float)
+            np.testing.assert_allclose(f, r, rtol=1e-9, atol=1e-12, err_msg=f"{name}: {field}")
+            changed |= not np.allclose(r, r0, rtol=1e-12, atol=0, equal_nan=True)
+        if not changed:
+            idle.add(name)
+    # the perturbations are effective: every other leaf moved the log
+    assert idle == IDLE_LEAVES

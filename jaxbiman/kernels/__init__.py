@@ -7,14 +7,18 @@ each small vector unrolled into scalar ``jnp`` values, every operation of a batc
 elementwise on a ``(B,)`` array, which XLA fuses into long vectorised loops; unbatched, the same
 code compiles to few scalar kernels.
 
-The array modules stay the readable reference. Each kernel here says which reference function
-it equals, and ``tests/test_kernels.py`` checks them equal (<= 1e-12 relative) and whole
-rollouts equal (<= 1e-10).
+The models are not written again here: the laws, torques, object, disturbances, physics
+coupling, failure checks and metrics are their modules' code (written in
+:mod:`jaxbiman.algebra`), run on :class:`~jaxbiman.algebra.Vec`. What the kernels own is
+layout and scheduling, plus the arm's O(n) recursions, an independent second algorithm beside
+``jaxbiman.robot`` (a cross-check). ``tests/test_kernels.py`` checks the arm kernels equal
+(<= 1e-12 relative), whole rollouts equal (<= 1e-10) and every scenario leaf moving both
+engines alike.
 
 * :mod:`.tuples` -- 3-vectors, rotations and small SPD solves on tuples of scalars;
 * :mod:`.arm` -- one serial arm: DH chain, Jacobians, CRBA mass matrix, gravity, the RNEA
   velocity product, friction (O(n) recursions as in Pinocchio);
-* :mod:`.step` -- one control step of both arms and the ball, in named stages;
+* :mod:`.step` -- one control step of both arms and the ball, in the reference's stages;
 * :mod:`.xla` -- the only place that knows XLA:CPU internals (fusion cuts).
 """
 

@@ -1,36 +1,24 @@
 """Small linear algebra on tuples of scalar ``jnp`` values (no physics).
 
 A vector is a tuple of scalars, a matrix a tuple of rows (``A[i][j]``), a rotation a tuple of
-its three *columns* (the DH chain builds columns). ``split``/``merge`` convert between arrays and
-nested tuples at the boundary of a kernel.
+its three *columns* (the DH chain builds columns). ``split``/``merge`` (from
+:mod:`jaxbiman.algebra`) convert between arrays and nested :class:`~jaxbiman.algebra.Vec` at
+the boundary of a kernel; every function here accepts a ``Vec`` where it takes a tuple.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["identity", "split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "matvec",
-           "cholesky", "cho_solve", "where"]
+from ..algebra import merge, split
+
+__all__ = ["identity", "split", "merge", "add", "sub", "scale", "dot", "cross", "rot", "cholesky",
+           "cho_solve"]
 
 
 def identity(v):
     """``v`` itself: the default ``cut`` of the kernels (no fusion barrier)."""
     return v
-
-
-def split(x):
-    """Array of any shape -> nested tuples of its scalars (a scalar stays itself)."""
-    x = jnp.asarray(x)
-    if x.ndim == 0:
-        return x
-    return tuple(split(x[i]) for i in range(x.shape[0]))
-
-
-def merge(t):
-    """Nested tuples of scalars -> one array (inverse of :func:`split`)."""
-    if isinstance(t, (tuple, list)):
-        return jnp.stack([merge(e) for e in t])
-    return jnp.asarray(t)
 
 
 def add(a, b):
@@ -62,11 +50,6 @@ def rot(R, v):
     return tuple(x[i] * v[0] + y[i] * v[1] + z[i] * v[2] for i in range(3))
 
 
-def matvec(A, x):
-    """A x for A given by rows."""
-    return tuple(dot(row, x) for row in A)
-
-
 def cholesky(A):
     """Lower factor L[i][j] (j <= i) of a symmetric positive-definite A (rows; only the lower
     triangle is read). Same operations, in the same order, as ``jaxbiman.linalg.cholesky``."""
@@ -92,10 +75,3 @@ def cho_solve(L, b, cut=lambda v: v):
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
     return cut(tuple(x))
-
-
-def where(c, a, b):
-    """Elementwise ``jnp.where(c, a, b)`` over matching nested tuples."""
-    if isinstance(a, (tuple, list)):
-        return tuple(where(c, x, y) for x, y in zip(a, b, strict=True))
-    return jnp.where(c, a, b)

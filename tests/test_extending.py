@@ -1,0 +1,143 @@
+"""A model defined outside the package runs on both engines (docs/EXTENDING.md).
+
+Two adaptive laws are written here, in this test file only, against the
+:class:`jaxbiman.adaptation.Law` protocol with :mod:`jaxbiman.algebra`: a constant-gain
+impedance (no adaptation; Hogan's impedance control) and an error-scheduled impedance whose
+target stiffness and damping fall as a / (1 + b ||eps||^2) and which the state follows with a
+first-order lag. Both run on the reference engine and on the fast engine (``run_sweep``), and
+the two engines give the same numbers.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbiman as jb
+from jaxbiman import simulate
+from jaxbiman.adaptation import AdaptiveState
+from jaxbiman.algebra import diag, dot, mv, zeros_like
+from jaxbiman.fields import param
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ConstantImpedance:
+    """tau = -K e - D ed with constant diagonal K, D (n,): no adaptation, no state. Its fields
+    are declared with their ranges, so building a scenario validates them."""
+
+    stiffness: jax.Array = param(unit="N/m, N m/rad", low=0.0, shape=("dim",))
+    damping: jax.Array = param(unit="N s/m, N m s/rad", low=0.0, shape=("dim",))
+
+    def init(self, n, dtype=float):
+        return ()
+
+    def update(self, state, e, ed, eps, dt):
+        return state
+
+    def force(self, state, e, ed):
+        return -self.stiffness * e - self.damping * ed
+
+    def terms(self, state):
+        return AdaptiveState(zeros_like(self.stiffness), diag(self.stiffness),
+                             diag(self.damping))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ScheduledImpedance:
+    """K* = diag(k) / (1 + b ||eps||^2), D* likewise with d; K, D follow K*, D* with time
+    constant tau s (backward Euler): K(t) = (K(t - dt) + dt / tau K*) / (1 + dt / tau)."""
+
+    k: jax.Array  # (n,) stiffness at zero error
+    d: jax.Array  # (n,) damping at zero error
+    b: jax.Array = 3.0  # 1/|eps|^2
+    tau: jax.Array = 0.05  # s
+
+    def init(self, n, dtype=float):
+        return jb.adaptation.init(n, dtype)
+
+    def update(self, state, e, ed, eps, dt):
+        s = 1.0 / (1.0 + self.b * dot(eps, eps))
+        lag = dt / self.tau
+        K = (state.stiffness + lag * diag(self.k * s)) / (1.0 + lag)
+        D = (state.damping + lag * diag(self.d * s)) / (1.0 + lag)
+        return AdaptiveState(state.force, K, D)
+
+    def force(self, state, e, ed):
+        return -mv(state.stiffness, e) - mv(state.damping, ed)
+
+    def terms(self, state):
+        return state
+
+
+SHORT = 150
+
+
+def _scenarios():
+    base = jb.paper_scenario("task_space", n_steps=SHORT)
+    k = jnp.array([400.0, 400.0, 400.0, 20.0, 20.0, 20.0])
+    d = jnp.array([20.0, 20.0, 20.0, 1.0, 1.0, 1.0])
+    constant = base.replace(controller__task=ConstantImpedance(k, d))
+    scheduled = base.replace(controller__task=ScheduledImpedance(k, d),
+                             controller__joint=ScheduledImpedance(k * 0.1, d * 0.1))
+    return dict(constant=constant, scheduled=scheduled)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {name: {eng: simulate.rollout(sc, return_state=True, engine=eng)
+                   for eng in ("fast", "reference")} for name, sc in _scenarios().items()}
+
+
+@pytest.mark.parametrize("name", ["constant", "scheduled"])
+def test_a_user_law_gives_the_same_rollout_on_both_engines(runs, name):
+    (log_f, _), (log_r, fin_r) = runs[name]["fast"], runs[name]["reference"]
+    for field in log_r._fields:
+        a, b = np.asarray(getattr(log_f, field)), np.asarray(getattr(log_r, field))
+        assert a.shape == b.shape, field
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=field)
+    assert bool(fin_r.alive)
+    # the law acted: its stiffness is in the log and its torque moved the arm
+    k = np.asarray(log_r.stiffness_diag)[-1, 0]
+    assert k[0] > 1.0 and np.all(np.asarray(log_r.force) == 0)
+    assert np.max(np.abs(np.asarray(log_r.tau_task))) > 1e-3
+
+
+def test_constant_impedance_with_zero_gains_is_the_no_adaptation_study():
+    """An independent check of the plumbing: the user law with K = D = 0 applies no torque,
+    so it must reproduce the paper's basic controller (task and joint laws off)."""
+    ref = jb.paper_scenario("no_adaptation", n_steps=SHORT)
+    z = jnp.zeros(6)
+    mine = ref.replace(controller__task=ConstantImpedance(z, z))
+    a, b = simulate.rollout(mine, engine="reference"), simulate.rollout(ref, engine="reference")
+    np.testing.assert_allclose(np.asarray(a.x), np.asarray(b.x), rtol=0, atol=1e-14)
+
+
+def test_a_user_law_runs_in_run_sweep_on_the_fast_engine_and_sweeps_its_own_leaves():
+    sc = _scenarios()["scheduled"].replace(n_steps=60)
+    axes = {"vibration.amplitude": [0.0, 10.0], "controller.task.b": [1.0, 30.0]}
+    res = jb.run_sweep(sc, axes, engine="fast", chunk=4)
+    for i, (amp, b) in enumerate([(a, b) for a in axes["vibration.amplitude"]
+                                  for b in axes["controller.task.b"]]):
+        one = dataclasses.replace(sc.controller.task, b=jnp.asarray(b))
+        ref = jb.evaluate(sc.replace(vibration__amplitude=amp, controller__task=one),
+                          engine="reference")
+        np.testing.assert_allclose(res["rms_pose_error_m"][i], ref.rms_pose_error_m,
+                                   rtol=1e-10)
+        np.testing.assert_allclose(res["peak_stiffness_diag"][i], ref.peak_stiffness_diag,
+                                   rtol=1e-10)
+    # b moves the outcome: the schedule is live in the fast engine
+    assert not np.allclose(res["peak_stiffness_diag"][0], res["peak_stiffness_diag"][1])
+
+
+def test_a_user_law_declared_with_param_is_validated_by_the_walk():
+    sc = _scenarios()["constant"]
+    law = sc.controller.task
+    with pytest.raises(ValueError, match=r"Scenario\.controller\.task\.stiffness = -1 is out of "
+                                         r"range: allowed \[0, inf\)"):
+        sc.replace(controller__task=dataclasses.replace(law, stiffness=-law.stiffness / 400))
+    with pytest.raises(ValueError, match=r"controller\.task\.damping must have shape \(6,\)"):
+        sc.replace(controller__task=dataclasses.replace(law, damping=jnp.ones(5)))
