@@ -21,7 +21,7 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["param", "part", "choice", "check", "scalar_paths", "require", "traced"]
+__all__ = ["param", "part", "choice", "check", "unit", "scalar_paths", "require", "traced"]
 
 
 def param(default=dataclasses.MISSING, *, unit: str, low=None, high=None, low_open=False,
@@ -108,6 +108,18 @@ def check(obj, path: str, sizes: dict, batched: bool = False) -> None:
     own = getattr(obj, "validate", None)
     if callable(own):
         own(path, sizes, batched)
+
+
+def unit(obj, path: str) -> str | None:
+    """The declared unit of the field at dotted ``path`` under ``obj`` (None if undeclared)."""
+    head, _, rest = path.partition(".")
+    for f in dataclasses.fields(obj):
+        if f.name == head:
+            value = getattr(obj, head)
+            if rest:
+                return unit(value, rest) if dataclasses.is_dataclass(value) else None
+            return f.metadata.get("unit")
+    return None
 
 
 def scalar_paths(obj, prefix: str = "") -> list[str]:

@@ -14,7 +14,7 @@ from .animation import animate, save_gif
 
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
-           "TASK_COLOURS", "fig_tuning_cost", "fig_tuning_runs", "fig_pareto",
+           "TASK_COLOURS", "axis_label", "fig_tuning_cost", "fig_tuning_runs", "fig_pareto",
            "fig_gain_changes", "animate", "save_gif"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
@@ -65,16 +65,29 @@ def _plot_components(a, t, values, comps, colours=TASK_COLOURS, labels=_AXES):
     a.set_xlabel("time (s)")
 
 
-def fig_task_adaptation(log, arm=0, comps=range(6), title="task-space adaptation"):
-    """Fig. 5: adapted F_x, diag K_x and diag D_x of one arm (left by default)."""
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
+#: units of the adapted terms: (translational x, y, z; rotational roll, pitch, yaw).
+_TASK_UNITS = {"force": ("N", "N m"), "stiffness_diag": ("N/m", "N m/rad"),
+               "damping_diag": ("N s/m", "N m s/rad")}
+_TASK_NAMES = {"force": "F_x", "stiffness_diag": "diag K_x", "damping_diag": "diag D_x"}
+
+
+def fig_task_adaptation(log, arm=0, title="task-space adaptation"):
+    """Fig. 5: adapted F_x, diag K_x and diag D_x of one arm (left by default); translational
+    components (x, y, z) on the top row, rotational (roll, pitch, yaw) below, each with its
+    unit."""
+    fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), constrained_layout=True)
     s = _live(log)
     t = np.asarray(log.t)[s]
-    for a, field, label in zip(ax, ("force", "stiffness_diag", "damping_diag"),
-                               ("F_x", "diag K_x", "diag D_x"), strict=False):
-        _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], comps)
-        a.set_title(f"{title}: {label}")
-    ax[0].legend(fontsize=8, ncol=2)
+    for col, field in enumerate(("force", "stiffness_diag", "damping_diag")):
+        values = np.asarray(getattr(log, field))[s, arm]
+        for row, (comps, kind) in enumerate(((range(3), "translational"),
+                                             (range(3, 6), "rotational"))):
+            a = ax[row, col]
+            _plot_components(a, t, values, comps)
+            a.set_ylabel(f"{_TASK_NAMES[field]} ({_TASK_UNITS[field][row]})")
+            a.set_title(f"{title}: {_TASK_NAMES[field]}, {kind}", fontsize=9)
+    ax[0, 0].legend(fontsize=8)
+    ax[1, 0].legend(fontsize=8)
     return fig
 
 
@@ -88,22 +101,33 @@ def fig_tracking_norm(log_a, log_b, titles=("task space", "hybrid")):
         for arm in (0, 1):
             ax[row, arm].plot(t, eps[:, arm], color="tab:blue")
             ax[row, arm].set_title(f"{title}: {'left' if arm == 0 else 'right'} hand")
-            ax[row, arm].set_ylabel("||eps_x||")
+            ax[row, arm].set_ylabel("||eps_x|| (m/s and rad/s, eq. (19))")
             ax[row, arm].set_xlabel("time (s)")
             ax[row, arm].grid(alpha=0.3)
     return fig
 
 
 def fig_adaptation_compare(log_a, log_b, titles=("task space", "hybrid"), arm=0):
-    """Fig. 8: F_x, diag K_x, diag D_x (x, y, z) of one arm for two runs (rows)."""
-    fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), constrained_layout=True)
-    for row, (log, title) in enumerate(zip((log_a, log_b), titles, strict=False)):
+    """Fig. 8: F_x, diag K_x, diag D_x (x, y, z) of one arm for two runs (rows), on a shared
+    scale per column so the rows compare; each column names the ratio of the two runs' peaks
+    (max |value| over x, y, z and time). Diagonal K and D may go negative: eq. (20) drives
+    them with eps e^T, whose diagonal has either sign (PAPER_NOTES 7)."""
+    fig, ax = plt.subplots(2, 3, figsize=(13, 6.5), sharey="col", constrained_layout=True)
+    logs = (log_a, log_b)
+    for row, (log, title) in enumerate(zip(logs, titles, strict=False)):
         s = _live(log)
         t = np.asarray(log.t)[s]
-        for a, field, label in zip(ax[row], ("force", "stiffness_diag", "damping_diag"),
-                                   ("F_x", "diag K_x", "diag D_x"), strict=False):
+        for a, field in zip(ax[row], ("force", "stiffness_diag", "damping_diag"), strict=False):
             _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], range(3))
-            a.set_title(f"{title}: {label}")
+            a.set_title(f"{title}: {_TASK_NAMES[field]} (x, y, z)", fontsize=9)
+            a.set_ylabel(f"{_TASK_NAMES[field]} ({_TASK_UNITS[field][0]})")
+    for col, field in enumerate(("force", "stiffness_diag", "damping_diag")):
+        peaks = [np.max(np.abs(np.asarray(getattr(log, field))[_live(log), arm, :3]))
+                 for log in logs]
+        if peaks[1] > 0:
+            ax[1, col].text(0.02, 0.95, f"peak {titles[0]} / {titles[1]} = "
+                            f"{peaks[0] / peaks[1]:.1f}x", transform=ax[1, col].transAxes,
+                            va="top", fontsize=8, bbox=dict(fc="w", alpha=0.8, lw=0))
     ax[0, 0].legend(fontsize=8)
     return fig
 
@@ -116,28 +140,33 @@ def fig_joint_adaptation(log, joints=(0, 1)):
     colours = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
     labels = [f"joint {j + 1}" for j in range(6)]
     for arm in (0, 1):
-        for a, field, label in zip(ax[arm],
-                                   ("joint_force", "joint_stiffness_diag", "joint_damping_diag"),
-                                   ("tau_sh", "diag K_sh", "diag D_sh"), strict=False):
+        for a, field, label, unit in zip(ax[arm], ("joint_force", "joint_stiffness_diag",
+                                                   "joint_damping_diag"),
+                                         ("tau_sh", "diag K_sh", "diag D_sh"),
+                                         ("N m", "N m/rad", "N m s/rad"), strict=False):
             _plot_components(a, t, np.asarray(getattr(log, field))[s, arm], joints, colours,
                              labels)
             a.set_title(f"{'left' if arm == 0 else 'right'} arm: {label}")
+            a.set_ylabel(f"{label} ({unit})")
     ax[0, 0].legend(fontsize=8)
     return fig
 
 
-def _per_condition(result: dict, key: str):
+def _per_condition(result: dict, key: str, components=None):
     v = np.asarray(result[key], dtype=float)
-    return v.reshape(v.shape[0], -1).mean(axis=1)  # mean over arms and components
+    if components is not None:
+        v = v[..., components]
+    return v.reshape(v.shape[0], -1).mean(axis=1)  # mean over arms (and the components)
 
 
-def sweep_grid(result: dict, x: str, y: str, metric: str):
+def sweep_grid(result: dict, x: str, y: str, metric: str, components=None, failed=False):
     """``(xs, ys, values, completed)`` of a two-axis sweep on its grid: ``values[j, i]`` is the
-    metric (mean over arms and components) at ``xs[i]``, ``ys[j]``, NaN where the run failed
-    (a failed run's metrics cover only its live part, so they are never shown beside
-    completed ones); ``completed`` is the boolean map."""
+    metric (mean over arms and ``components``, default all) at ``xs[i]``, ``ys[j]``, NaN where
+    the run failed (a failed run's metrics cover only its live part, so they are never shown
+    beside completed ones) or, with ``failed=True``, where it completed; ``completed`` is the
+    boolean map."""
     xv, yv = _per_condition(result, f"axis:{x}"), _per_condition(result, f"axis:{y}")
-    value = _per_condition(result, metric)
+    value = _per_condition(result, metric, components)
     ok = np.asarray(result["completed"], dtype=bool)
     ux, uy = np.unique(xv), np.unique(yv)
     img = np.full((len(uy), len(ux)), np.nan)
@@ -145,7 +174,7 @@ def sweep_grid(result: dict, x: str, y: str, metric: str):
     for xi, yi, v, k in zip(xv, yv, value, ok, strict=True):
         j, i = np.searchsorted(uy, yi), np.searchsorted(ux, xi)
         done[j, i] = k
-        img[j, i] = v if k else np.nan
+        img[j, i] = v if k != failed else np.nan
     return ux, uy, img, done
 
 
@@ -177,21 +206,51 @@ def fig_sweep(result: dict, x: str, y: str | None = None, metric: str = "rms_tra
         ax.plot(xs[order], shown[order], "-o", ms=3, label=metric)
         ymin = np.nanmin(shown) if ok.any() else 0.0
         ax.plot(xs[~ok], np.full((~ok).sum(), ymin), "rx", label="failed")
-        ax.set_xlabel(x)
+        ax.set_xlabel(axis_label(x))
         ax.set_ylabel(metric)
         ax.legend()
     else:
         ux, uy, img, done = sweep_grid(result, x, y, metric)
         _heat(ax, ux, uy, img, done, metric)
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
+        ax.set_xlabel(axis_label(x))
+        ax.set_ylabel(axis_label(y))
     ax.set_title(f"sweep: {metric} (x: failed)")
     return fig
 
 
-#: the heat maps of :func:`fig_sweep_maps`: (Summary field, label).
-MAP_METRICS = (("rms_tracking_error", "RMS ||eps_x||"), ("effort", "effort (N^2 m^2 s)"),
-               ("peak_stiffness_diag", "peak |diag K_x| (mean of 6)"))
+#: the heat maps of :func:`fig_sweep_maps`: (Summary field, label, components averaged).
+MAP_METRICS = (("rms_tracking_error", "RMS ||eps_x|| (m/s, rad/s)", None),
+               ("effort", "effort, integral ||tau||^2 dt (N^2 m^2 s)", None),
+               ("peak_stiffness_diag", "peak diag K_x, mean of x, y, z (N/m)", slice(0, 3)))
+
+
+def axis_label(path: str) -> str:
+    """A swept path with its declared unit, e.g. ``'push.amplitude (N)'``."""
+    from .fields import unit
+    from .scenarios import Scenario
+
+    u = unit(Scenario(), path)
+    return f"{path} ({u})" if u and u not in ("per entry", "per joint") else path
+
+
+def _grid_axes(ax, x, y):
+    ax.set_xlabel(axis_label(x), fontsize=8)
+    ax.set_ylabel(axis_label(y), fontsize=8)
+
+
+def _success(ax, ux, uy, codes, names, colours):
+    """Categorical map: ``codes[j, i]`` indexes ``names``/``colours``; a legend, no colour bar."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    ax.pcolormesh(np.arange(len(ux)), np.arange(len(uy)), codes, shading="nearest",
+                  cmap=ListedColormap(colours), norm=BoundaryNorm(np.arange(len(names) + 1) - 0.5,
+                                                                  len(names)))
+    ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux], rotation=90, fontsize=7)
+    ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy], fontsize=7)
+    shown = sorted(set(np.ravel(codes).astype(int)))
+    ax.legend([Patch(color=colours[k]) for k in shown], [names[k] for k in shown], fontsize=7,
+              loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)
 
 
 def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
@@ -200,53 +259,84 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
     Args:
         results: ``{label: run_sweep result}`` over the same grid (e.g. two controllers).
         x, y: the two swept paths.
-        metrics: ``(field, label)`` pairs drawn after the success map.
+        metrics: ``(field, label, components)`` triples drawn after the success map.
 
-    Each row: the success map (completed or failed, the boundary drawn), then each metric where
-    the run completed (grey with a cross where it failed). With two results a last row shows
-    the difference of each metric (second minus first) where both completed.
+    Each row: the success map (completed in green, failed in red; left out, and said in the
+    next title, when every run completed), then
+    each metric where the run completed (grey with a cross where it failed). A controller that
+    completes nowhere shows its failure time instead. With two results a last row shows, where
+    both completed, the ratio of each metric (second over first) on a log colour scale, and
+    which of them completed where they differ. Panels that would carry nothing are left out.
     """
+    from matplotlib.colors import LogNorm
+
     labels = list(results)
+    grids = {label: sweep_grid(results[label], x, y, "completed")[3] for label in labels}
+    success = not all(d.all() for d in grids.values())  # else no success column at all
     rows = len(labels) + (1 if len(labels) == 2 else 0)
-    cols = 1 + len(metrics)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False,
+    cols = int(success) + len(metrics)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.9 * cols, 3.0 * rows), squeeze=False,
                              constrained_layout=True)
-    grids = {}
+    if not success:  # column 0 is then the first metric: shift the indices below by one
+        axes = np.concatenate([np.full((rows, 1), None), axes], axis=1)
     for r, label in enumerate(labels):
-        for c, (metric, name) in enumerate(((None, "completed"),) + tuple(metrics)):
+        ux, uy, _, done = sweep_grid(results[label], x, y, "completed")
+        if not success:
+            pass
+        elif done.all():  # an all-green map carries nothing: say it in the next title
+            axes[r, 0].remove()
+        else:
+            _success(axes[r, 0], ux, uy, done.astype(int), ["failed", "completed"],
+                     ["tab:red", "tab:green"])
+            axes[r, 0].set_title(f"{label}: completed {int(done.sum())} of {done.size}",
+                                 fontsize=9)
+            _grid_axes(axes[r, 0], x, y)
+        for c, (metric, name, comps) in enumerate(metrics, start=1):
             ax = axes[r, c]
-            ux, uy, img, done = sweep_grid(results[label], x, y, metric or "completed")
-            grids[label, metric] = (img, done)
-            if metric is None:
-                _heat(ax, ux, uy, done.astype(float), done, "completed", cmap="RdYlGn",
-                      norm=plt.Normalize(0, 1))
-            else:
-                _heat(ax, ux, uy, img, done, name)
-            ax.set_title(f"{label}: {name}", fontsize=9)
-            ax.set_xlabel(x, fontsize=8)
-            ax.set_ylabel(y, fontsize=8)
+            if not done.any():  # nothing completed: when it failed, then nothing else
+                if c == 1 and "failure_time_s" in results[label]:
+                    _, _, t_fail, _ = sweep_grid(results[label], x, y, "failure_time_s",
+                                                 failed=True)
+                    _heat(ax, ux, uy, t_fail, np.ones_like(done), "failure time (s)",
+                          cmap="magma")
+                    ax.set_title(f"{label}: failure time (every run fails)", fontsize=9)
+                    _grid_axes(ax, x, y)
+                else:
+                    ax.remove()
+                continue
+            _, _, img, _ = sweep_grid(results[label], x, y, metric, comps)
+            _heat(ax, ux, uy, img, done, name)
+            note = f" (all {done.size} completed)" if done.all() and c == 1 else ""
+            ax.set_title(f"{label}: {name.split(' (')[0]}{note}", fontsize=9)
+            _grid_axes(ax, x, y)
     if len(labels) == 2:
         a, b = labels
-        for c, (metric, name) in enumerate(((None, "completed"),) + tuple(metrics)):
+        da, db = grids[a], grids[b]
+        ax = axes[-1, 0]
+        if np.array_equal(da, db):
+            if ax is not None:
+                ax.remove()
+        else:
+            codes = np.where(da & db, 0, np.where(da, 1, np.where(db, 2, 3)))
+            _success(ax, ux, uy, codes, ["both", f"only {a}", f"only {b}", "neither"],
+                     ["tab:green", "tab:orange", "tab:blue", "tab:red"])
+            ax.set_title(f"which completed: {a} vs {b}", fontsize=9)
+            _grid_axes(ax, x, y)
+        for c, (metric, name, comps) in enumerate(metrics, start=1):
             ax = axes[-1, c]
-            (ia, da), (ib, db) = grids[a, metric], grids[b, metric]
-            if metric is None:
-                diff = db.astype(float) - da.astype(float)
-                _heat(ax, ux, uy, diff, np.ones_like(da), "difference", cmap="coolwarm",
-                      norm=plt.Normalize(-1, 1))
-            elif not (da & db).any():
-                ax.text(0.5, 0.5, "no condition completes\nunder both", ha="center",
-                        va="center", transform=ax.transAxes)
-                ax.set_xticks([])
-                ax.set_yticks([])
-            else:
-                diff = np.where(da & db, ib - ia, np.nan)
-                lim = np.nanmax(np.abs(diff)) if np.isfinite(diff).any() else 1.0
-                _heat(ax, ux, uy, diff, da & db, "difference", cmap="coolwarm",
-                      norm=plt.Normalize(-lim, lim))
-            ax.set_title(f"{b} - {a}: {name}", fontsize=9)
-            ax.set_xlabel(x, fontsize=8)
-            ax.set_ylabel(y, fontsize=8)
+            both = da & db
+            if not both.any():
+                ax.remove()
+                continue
+            _, _, ia, _ = sweep_grid(results[a], x, y, metric, comps)
+            _, _, ib, _ = sweep_grid(results[b], x, y, metric, comps)
+            ratio = np.where(both & (ia > 0) & (ib > 0), ib / np.where(ia > 0, ia, 1.0), np.nan)
+            spread = np.nanmax(np.abs(np.log10(ratio))) if np.isfinite(ratio).any() else 0.0
+            lim = 10 ** max(spread, 0.05)
+            _heat(ax, ux, uy, ratio, both, f"ratio {b} / {a} (log scale)", cmap="coolwarm",
+                  norm=LogNorm(1 / lim, lim))
+            ax.set_title(f"{b} / {a}: {name.split(' (')[0]}", fontsize=9)
+            _grid_axes(ax, x, y)
     return fig
 
 
@@ -268,15 +358,22 @@ def fig_tuning_cost(runs: dict, backward_cost: float, equal_budget: float | None
 
 def fig_pareto(rows: list):
     """Error-effort trade-off of :func:`jaxbiman.tuning_study.pareto` rows: mean RMS pose error
-    (mm) against mean effort, after tuning at each effort weight (labelled), and at the start."""
+    (mm) against mean effort, after tuning at each effort weight (labelled), and at the start.
+    The line joins only the non-dominated points; a dominated one is drawn hollow."""
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
-    done = [r for r in rows if r["tuned"]["mean_error_mm"] is not None]
-    e = [r["tuned"]["mean_effort"] for r in done]
-    m = [r["tuned"]["mean_error_mm"] for r in done]
-    ax.plot(e, m, "-o", label="tuned")
-    for r, x, y in zip(done, e, m, strict=True):
-        ax.annotate(f"w={r['effort_weight']:.0e}", (x, y), fontsize=7, xytext=(4, 4),
-                    textcoords="offset points")
+    done = sorted((r for r in rows if r["tuned"]["mean_error_mm"] is not None),
+                  key=lambda r: r["tuned"]["mean_effort"])
+    e = np.array([r["tuned"]["mean_effort"] for r in done], float)
+    m = np.array([r["tuned"]["mean_error_mm"] for r in done], float)
+    front = np.array([not np.any((e <= e[i]) & (m <= m[i]) & ((e < e[i]) | (m < m[i])))
+                      for i in range(len(done))], bool)
+    if front.any():
+        ax.plot(e[front], m[front], "-o", color="C0", label="tuned (non-dominated)")
+    if (~front).any():
+        ax.plot(e[~front], m[~front], "o", mfc="none", color="C0", label="tuned (dominated)")
+    for k, (r, x, y) in enumerate(zip(done, e, m, strict=True)):
+        ax.annotate(f"w={r['effort_weight']:.0e}", (x, y), fontsize=7,
+                    xytext=(5, 6 if k % 2 == 0 else -11), textcoords="offset points")
     start = rows[0]["initial"]
     if start["mean_error_mm"] is not None:
         ax.plot([start["mean_effort"]], [start["mean_error_mm"]], "k*", ms=10,

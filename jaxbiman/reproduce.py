@@ -14,7 +14,8 @@ from . import metrics, plots, robot
 from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario
 from .simulate import rollout
 
-__all__ = ["scenario_config", "claims", "effort_shares", "run_reproduction", "format_table"]
+__all__ = ["scenario_config", "claims", "effort_shares", "paper_figures", "run_reproduction",
+           "format_table"]
 
 
 def scenario_config(sc) -> dict:
@@ -129,6 +130,20 @@ def format_table(summaries: dict) -> str:
     return "\n".join(lines)
 
 
+def paper_figures(logs: dict) -> dict:
+    """The paper's Figs. 4, 5, 7, 8 and 9 from the logs of the four studies ``{name: Log}``:
+    ``{file name: matplotlib Figure}``."""
+    return {
+        "fig4_tracking.png": plots.fig_tracking(logs["no_adaptation"], logs["task_space"]),
+        "fig5_task_adaptation.png": plots.fig_task_adaptation(logs["task_space"]),
+        "fig7_tracking_error.png": plots.fig_tracking_norm(logs["task_space_external"],
+                                                           logs["hybrid_external"]),
+        "fig8_adaptation_compare.png": plots.fig_adaptation_compare(
+            logs["task_space_external"], logs["hybrid_external"]),
+        "fig9_joint_adaptation.png": plots.fig_joint_adaptation(logs["hybrid_external"]),
+    }
+
+
 def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form="per_step",
                      figures: bool = True, base: Scenario | None = None, **overrides) -> dict:
     """Run the four paper scenarios, write figures, ``summary.json`` and ``summary.md`` to out.
@@ -190,16 +205,7 @@ def run_reproduction(out: str | Path = "out/reproduce", progress=print, law_form
     (out / "summary.md").write_text(md)
     if figures:
         progress("writing figures")
-        figs = {
-            "fig4_tracking.png": plots.fig_tracking(logs["no_adaptation"], logs["task_space"]),
-            "fig5_task_adaptation.png": plots.fig_task_adaptation(logs["task_space"]),
-            "fig7_tracking_error.png": plots.fig_tracking_norm(logs["task_space_external"],
-                                                               logs["hybrid_external"]),
-            "fig8_adaptation_compare.png": plots.fig_adaptation_compare(
-                logs["task_space_external"], logs["hybrid_external"]),
-            "fig9_joint_adaptation.png": plots.fig_joint_adaptation(logs["hybrid_external"]),
-        }
-        for fname, fig in figs.items():
+        for fname, fig in paper_figures(logs).items():
             fig.savefig(out / fname, dpi=110)
             plots.plt.close(fig)
         progress("writing animations")

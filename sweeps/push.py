@@ -39,7 +39,7 @@ def main(argv=None):
         show.close()
     labelled = {"task space": res["task_space_external"], "hybrid": res["hybrid_external"]}
     fig = plots.fig_sweep_maps(labelled, "push.amplitude", "push.frequency")
-    fig.savefig(Path(a.out) / "push.png", dpi=70)
+    fig.savefig(Path(a.out) / "push.png", dpi=90)
     t, h = res["task_space_external"], res["hybrid_external"]
     lines = [" A_ext  f_ext   task: ok  RMS eps   hybrid: ok  RMS eps"]
     for i in range(len(t["completed"])):

@@ -42,7 +42,7 @@ def main(argv=None):
         show.close()
     labelled = {"no adaptation": res["no_adaptation"], "task space": res["task_space"]}
     fig = plots.fig_sweep_maps(labelled, "vibration.amplitude", "vibration.frequency")
-    fig.savefig(Path(a.out) / "vibration.png", dpi=70)
+    fig.savefig(Path(a.out) / "vibration.png", dpi=90)
     n, t = res["no_adaptation"], res["task_space"]
     lines = ["A_int (N)  f_int (Hz)  none: ok  task space: ok  RMS eps  RMS pos (mm)"]
     for i in range(len(t["completed"])):

@@ -1,0 +1,71 @@
+"""Every figure that ``jaxbiman reproduce`` and the sweep studies write is readable without the
+code: every plot axis names its quantity (with its unit where it has one) on both axes, and
+every colour bar is labelled."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxbiman as jb  # noqa: E402
+from jaxbiman import plots, reproduce  # noqa: E402
+
+
+def _unlabelled(fig):
+    """(title or index, which) of every axes missing a label; colour bars need one label."""
+    missing = []
+    for i, ax in enumerate(fig.axes):
+        name = ax.get_title() or f"axes {i}"
+        if not ax.has_data() and not ax.collections and not ax.images:
+            continue  # an annotation-only panel
+        if getattr(ax, "_colorbar", None) is not None or ax.get_label() == "<colorbar>":
+            if not (ax.get_ylabel() or ax.get_xlabel()):
+                missing.append((name, "colour bar"))
+            continue
+        for which, label in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
+            if not label.strip():
+                missing.append((name, which))
+    return missing
+
+
+@pytest.fixture(scope="module")
+def logs():
+    return {name: jb.rollout(jb.paper_scenario(name, n_steps=60), engine="reference")
+            for name in jb.PAPER_SCENARIOS}
+
+
+def test_every_axis_of_the_paper_figures_is_labelled(logs):
+    figs = reproduce.paper_figures(logs)
+    assert len(figs) == 5
+    for fname, fig in figs.items():
+        assert _unlabelled(fig) == [], fname
+        plots.plt.close(fig)
+
+
+def test_fig8_shares_its_scale_and_names_the_peak_ratio(logs):
+    fig = plots.fig_adaptation_compare(logs["task_space_external"], logs["hybrid_external"])
+    top, bottom = fig.axes[:3], fig.axes[3:6]
+    for a, b in zip(top, bottom, strict=True):
+        assert a.get_ylim() == b.get_ylim()
+    texts = [t.get_text() for ax in bottom for t in ax.texts]
+    assert any("peak task space / hybrid" in t for t in texts), texts
+    plots.plt.close(fig)
+
+
+def test_every_axis_of_the_sweep_maps_is_labelled():
+    xs, ys = np.repeat([1.0, 2.0, 3.0], 2), np.tile([10.0, 20.0], 3)
+    rng = np.random.default_rng(0)
+
+    def result(done):
+        return {"axis:push.amplitude": xs, "axis:push.frequency": ys, "completed": done,
+                "rms_tracking_error": rng.uniform(0.1, 1, (6, 2)),
+                "effort": rng.uniform(1e3, 1e4, (6, 2)),
+                "peak_stiffness_diag": rng.uniform(1, 100, (6, 2, 6))}
+
+    done = np.array([True, True, True, False, True, False])
+    fig = plots.fig_sweep_maps({"task space": result(done), "hybrid": result(np.ones(6, bool))},
+                               "push.amplitude", "push.frequency")
+    assert _unlabelled(fig) == []
+    plots.plt.close(fig)
