@@ -432,6 +432,7 @@ def fig_gain_changes(initial: dict, tuned: dict):
                np.log10(values / ref), width, label=label)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(np.arange(ref.size), names, rotation=70, fontsize=7)
+    ax.set_xlabel("gain entry")
     ax.set_ylabel("log10(tuned / initial)")
     ax.legend(fontsize=8)
     return fig

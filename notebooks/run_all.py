@@ -3,6 +3,7 @@
 
 import os
 import sys
+import time
 from pathlib import Path
 
 import nbformat
@@ -17,7 +18,8 @@ if __name__ == "__main__":
     for name in names:
         path = HERE / name
         nb = nbformat.read(path, as_version=4)
+        start = time.perf_counter()
         NotebookClient(nb, timeout=1800, kernel_name="python3",
                        resources={"metadata": {"path": str(HERE)}}).execute()
         nbformat.write(nb, path)
-        print(f"{name}: {path.stat().st_size / 1e3:.0f} kB")
+        print(f"{name}: {time.perf_counter() - start:.0f} s, {path.stat().st_size / 1e3:.0f} kB")

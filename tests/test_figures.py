@@ -69,3 +69,22 @@ def test_every_axis_of_the_sweep_maps_is_labelled():
                                "push.amplitude", "push.frequency")
     assert _unlabelled(fig) == []
     plots.plt.close(fig)
+
+
+def test_every_axis_of_the_tuning_figures_is_labelled():
+    budget = np.array([0.0, 1e6, 2e6])
+    runs = [{"method": m, "cost_history": np.array([5.0, 3.0, 3.5]) * k,
+             "budget_history": budget} for m in ("Adam", "CMA-ES") for k in (1.0, 1.2)]
+    pareto = [{"effort_weight": w, "tuned": {"mean_effort": e, "mean_error_mm": m},
+               "initial": {"mean_effort": 4e4, "mean_error_mm": 5.2}}
+              for w, e, m in ((1e-5, 9e4, 1.0), (1e-4, 6e4, 1.5), (1e-3, 7e4, 2.0))]
+    initial = {"controller.kappa": 20.0, "controller.margin": np.ones(6)}
+    tuned = {"Adam": {"controller.kappa": 40.0, "controller.margin": np.full(6, 2.0)}}
+    for fig in (plots.fig_tuning_runs(runs, 1.5e6, "box"), plots.fig_pareto(pareto),
+                plots.fig_gain_changes(initial, tuned)):
+        assert _unlabelled(fig) == []
+        plots.plt.close(fig)
+    fig = plots.fig_pareto(pareto)
+    line = fig.axes[0].lines[0]
+    assert list(line.get_xdata()) == [6e4, 9e4]  # the dominated point (7e4, 2.0) is not joined
+    plots.plt.close(fig)
