@@ -53,7 +53,12 @@ def fig_tracking(log_a, log_b, titles=("without adaptation", "with adaptation"),
         for a in ax[row]:
             a.set_xlabel("time (s)")
             a.grid(alpha=0.3)
-    ax[0, 0].legend(fontsize=8)
+    from matplotlib.lines import Line2D
+
+    style = [Line2D([], [], color="tab:blue", label="left, actual"),
+             Line2D([], [], color="tab:red", label="right, actual"),
+             Line2D([], [], color="k", ls="--", label="desired (dashed)")]
+    ax[0, 0].legend(handles=style, fontsize=8)
     ax[0, 2].legend(fontsize=7, ncol=2)
     return fig
 
