@@ -218,28 +218,26 @@ def apply(fn, *xs):
     return jax.tree_util.tree_map(fn, *xs)
 
 
-_elementwise = apply
-
 
 def maximum(a, b):
     """Elementwise maximum."""
-    return _elementwise(jnp.maximum, a, b)
+    return apply(jnp.maximum, a, b)
 
 
 def minimum(a, b):
     """Elementwise minimum."""
-    return _elementwise(jnp.minimum, a, b)
+    return apply(jnp.minimum, a, b)
 
 
 def where(c, a, b):
     """Elementwise ``jnp.where(c, a, b)`` with a scalar condition c (a, b: matching
     pytrees)."""
-    return _elementwise(lambda x, y: jnp.where(c, x, y), a, b)
+    return apply(lambda x, y: jnp.where(c, x, y), a, b)
 
 
 def zeros_like(x):
     """Zeros of x's shape and layout."""
-    return _elementwise(jnp.zeros_like, x)
+    return apply(jnp.zeros_like, x)
 
 
 def norm(v):

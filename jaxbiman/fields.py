@@ -10,8 +10,8 @@ and :func:`check` validates any instance in plain Python, before anything is tra
 ``ValueError`` names the field's full path, the value and the allowed range. Shapes may name a
 size (``"n"``: the arm's joints, ``"dim"``: the space a law acts in) that the caller binds.
 Leading batch axes (for ``jax.vmap``) are allowed after the declared shape is matched from the
-right. A model with checks across its fields adds a ``validate(self, path, sizes, batched)`` method,
-which :func:`check` calls after the fields.
+right. Checks across fields (the hand distance against the ball, the frequency resolution)
+stay in ``scenarios.validate``.
 """
 
 from __future__ import annotations
@@ -94,8 +94,8 @@ def _check_field(name: str, value, m, sizes, batched: bool) -> None:
 
 
 def check(obj, path: str, sizes: dict, batched: bool = False) -> None:
-    """Validate every declared field of the dataclass ``obj`` (recursively), then its own
-    ``validate(path, sizes, batched)`` if it has one. ``path`` names ``obj`` in messages."""
+    """Validate every declared field of the dataclass ``obj`` (recursively); ``path`` names
+    ``obj`` in messages. Checks across fields are the caller's (``scenarios.validate``)."""
     for f in dataclasses.fields(obj):
         value, name = getattr(obj, f.name), f"{path}.{f.name}"
         if "choices" in f.metadata and value not in f.metadata["choices"]:
@@ -105,9 +105,6 @@ def check(obj, path: str, sizes: dict, batched: bool = False) -> None:
         elif dataclasses.is_dataclass(value) and not isinstance(value, type):
             bind = {k: sizes.get(v, v) for k, v in f.metadata.get("sizes", {}).items()}
             check(value, name, {**sizes, **bind}, batched)
-    own = getattr(obj, "validate", None)
-    if callable(own):
-        own(path, sizes, batched)
 
 
 def unit(obj, path: str) -> str | None:

@@ -7,6 +7,8 @@ Only the live part of a run is drawn (a failed run stops at its failure time). `
 
 from __future__ import annotations
 
+import functools
+
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -229,6 +231,7 @@ MAP_METRICS = (("rms_tracking_error", "RMS ||eps_x|| (m/s, rad/s)", None),
                ("peak_stiffness_diag", "peak diag K_x, mean of x, y, z (N/m)", slice(0, 3)))
 
 
+@functools.cache
 def axis_label(path: str) -> str:
     """A swept path with its declared unit, e.g. ``'push.amplitude (N)'``."""
     from .fields import unit
@@ -276,30 +279,28 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
     from matplotlib.colors import LogNorm
 
     labels = list(results)
-    grids = {label: sweep_grid(results[label], x, y, "completed")[3] for label in labels}
-    success = not all(d.all() for d in grids.values())  # else no success column at all
+    done_of = {label: sweep_grid(results[label], x, y, "completed")[3] for label in labels}
+    ux, uy = sweep_grid(results[labels[0]], x, y, "completed")[:2]
+    success = not all(d.all() for d in done_of.values())  # else no success column at all
+    first = int(success)  # the column of the first metric
     rows = len(labels) + (1 if len(labels) == 2 else 0)
-    cols = int(success) + len(metrics)
+    cols = first + len(metrics)
     fig, axes = plt.subplots(rows, cols, figsize=(3.9 * cols, 3.0 * rows), squeeze=False,
                              constrained_layout=True)
-    if not success:  # column 0 is then the first metric: shift the indices below by one
-        axes = np.concatenate([np.full((rows, 1), None), axes], axis=1)
     for r, label in enumerate(labels):
-        ux, uy, _, done = sweep_grid(results[label], x, y, "completed")
-        if not success:
-            pass
-        elif done.all():  # an all-green map carries nothing: say it in the next title
+        done = done_of[label]
+        if success and done.all():  # an all-green map carries nothing: said in the next title
             axes[r, 0].remove()
-        else:
+        elif success:
             _success(axes[r, 0], ux, uy, done.astype(int), ["failed", "completed"],
                      ["tab:red", "tab:green"])
             axes[r, 0].set_title(f"{label}: completed {int(done.sum())} of {done.size}",
                                  fontsize=9)
             _grid_axes(axes[r, 0], x, y)
-        for c, (metric, name, comps) in enumerate(metrics, start=1):
-            ax = axes[r, c]
+        for k, (metric, name, comps) in enumerate(metrics):
+            ax = axes[r, first + k]
             if not done.any():  # nothing completed: when it failed, then nothing else
-                if c == 1 and "failure_time_s" in results[label]:
+                if k == 0 and "failure_time_s" in results[label]:
                     _, _, t_fail, _ = sweep_grid(results[label], x, y, "failure_time_s",
                                                  failed=True)
                     _heat(ax, ux, uy, t_fail, np.ones_like(done), "failure time (s)",
@@ -311,25 +312,23 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
                 continue
             _, _, img, _ = sweep_grid(results[label], x, y, metric, comps)
             _heat(ax, ux, uy, img, done, name)
-            note = f" (all {done.size} completed)" if done.all() and c == 1 else ""
+            note = f" (all {done.size} completed)" if done.all() and k == 0 else ""
             ax.set_title(f"{label}: {name.split(' (')[0]}{note}", fontsize=9)
             _grid_axes(ax, x, y)
     if len(labels) == 2:
         a, b = labels
-        da, db = grids[a], grids[b]
-        ax = axes[-1, 0]
-        if np.array_equal(da, db):
-            if ax is not None:
-                ax.remove()
-        else:
+        da, db = done_of[a], done_of[b]
+        if success and np.array_equal(da, db):
+            axes[-1, 0].remove()
+        elif success:
             codes = np.where(da & db, 0, np.where(da, 1, np.where(db, 2, 3)))
-            _success(ax, ux, uy, codes, ["both", f"only {a}", f"only {b}", "neither"],
+            _success(axes[-1, 0], ux, uy, codes, ["both", f"only {a}", f"only {b}", "neither"],
                      ["tab:green", "tab:orange", "tab:blue", "tab:red"])
-            ax.set_title(f"which completed: {a} vs {b}", fontsize=9)
-            _grid_axes(ax, x, y)
-        for c, (metric, name, comps) in enumerate(metrics, start=1):
-            ax = axes[-1, c]
-            both = da & db
+            axes[-1, 0].set_title(f"which completed: {a} vs {b}", fontsize=9)
+            _grid_axes(axes[-1, 0], x, y)
+        both = da & db
+        for k, (metric, name, comps) in enumerate(metrics):
+            ax = axes[-1, first + k]
             if not both.any():
                 ax.remove()
                 continue

@@ -23,7 +23,7 @@ from . import adaptation, control, fields
 from .control import Controller
 from .disturbance import Push, Vibration
 from .failure import Limits
-from .fields import param, require
+from .fields import param, require, traced
 from .fields import part as _part
 from .payload import Ball
 from .puma560 import QN, puma560
@@ -102,9 +102,9 @@ class Scenario:
         if timing and "n_steps" not in changes and is_concrete(out):
             # the horizon is derived from these two: check them first (0 or nan would raise
             # ZeroDivisionError or "cannot convert float NaN to integer" below)
-            _require("Scenario.control_dt", out.control_dt, lambda v: (v > 0) & (v <= 0.05),
+            require("Scenario.control_dt", out.control_dt, lambda v: (v > 0) & (v <= 0.05),
                      "(0, 0.05] s")
-            _require("Scenario.trajectory.duration", out.trajectory.duration, lambda v: v > 0,
+            require("Scenario.trajectory.duration", out.trajectory.duration, lambda v: v > 0,
                      "(0, inf) s")
             out = dataclasses.replace(out, n_steps=_steps_for(out))
         if is_concrete(out):  # refuse a bad value here, not at evaluate (traced values pass)
@@ -330,15 +330,8 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
 # --------------------------------------------------------------------------- validation
 
 
-def _traced(*xs) -> bool:
-    return fields.traced(*xs)
-
-
 def _values(x):
     return np.asarray(x, dtype=float)
-
-
-_require = require
 
 
 def _require_shape(name, x, shape):
@@ -353,11 +346,11 @@ def _validate_arm(arm: Arm):
                         ("mass", (n,)), ("com", (n, 3)), ("inertia", (n, 3, 3)),
                         ("gravity", (3,))]:
         _require_shape(f"Scenario.arm.{name}", getattr(arm, name), shape)
-        _require(f"Scenario.arm.{name}", getattr(arm, name), lambda v: np.abs(v) < 1e6,
+        require(f"Scenario.arm.{name}", getattr(arm, name), lambda v: np.abs(v) < 1e6,
                  "finite, |value| < 1e6")
-    _require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
-    _require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
-    eig = np.zeros(1) if _traced(arm.inertia) else np.linalg.eigvalsh(_values(arm.inertia))
+    require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
+    require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
+    eig = np.zeros(1) if traced(arm.inertia) else np.linalg.eigvalsh(_values(arm.inertia))
     if np.any(eig < -1e-12):
         link = int(np.argwhere(eig < -1e-12)[0][-2]) + 1
         raise ValueError(
@@ -368,7 +361,7 @@ def _validate_arm(arm: Arm):
 
 def _validate_resolution(sc: Scenario, name: str, dist) -> None:
     """A disturbance with a ``frequency`` must be resolved by the physics step."""
-    if not hasattr(dist, "frequency") or _traced(sc.control_dt, dist.frequency):
+    if not hasattr(dist, "frequency") or traced(sc.control_dt, dist.frequency):
         return
     h = _values(sc.control_dt) / sc.substeps
     fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
@@ -415,7 +408,7 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
                          f"run_sweep or jax.vmap")
     _validate_arm(sc.arm)
     fields.check(sc, "Scenario", {"n": sc.arm.d.shape[-1]}, batched)
-    if not _traced(sc.ball.radius, sc.hand_distance) and np.any(
+    if not traced(sc.ball.radius, sc.hand_distance) and np.any(
             _values(sc.hand_distance) >= 2 * _values(sc.ball.radius)):
         p, two_r = np.broadcast_arrays(_values(sc.hand_distance), 2 * _values(sc.ball.radius))
         i = np.argmax(np.ravel(p >= two_r))

@@ -189,10 +189,11 @@ def task_errors(sc: Scenario, su: _Setup, state: SimState, ref: Reference, sense
     x_ref, xd_ref, R_ref = control.hand_references(
         sc.controller, ref.x, ref.xd, ref.R, sensed.x, sensed.xd, sensed.R, su.x0,
         su.R0[0].T @ su.R0[1], jnp.matmul)
-    stack = lambda pair: jnp.stack(pair)
-    return jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
+    x_ref, xd_ref, R_ref = jnp.stack(x_ref), jnp.stack(xd_ref), jnp.stack(R_ref)
+    err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
         sc.controller.kappa, state.q, state.qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R,
-        sensed.xd, stack(x_ref), stack(R_ref), stack(xd_ref)), stack(x_ref), stack(xd_ref)
+        sensed.xd, x_ref, R_ref, xd_ref)
+    return err, x_ref, xd_ref
 
 
 def controls(sc: Scenario, state: SimState, sensed: Sensed, err, ref: Reference):
@@ -228,9 +229,10 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
         return dynamics.joint_acceleration(sc.push, t, jac, tm.jacobian, f, tau, cq,
                                            tm.gravity, fr, lambda b: spd_solve(tm.mass, b))
 
-    qdd = jax.vmap(accel)(terms, jnp.stack(f_hand), tau_u, coriolis, friction)
+    f_hand = jnp.stack(f_hand)
+    qdd = jax.vmap(accel)(terms, f_hand, tau_u, coriolis, friction)
     q_new, qd_new = dynamics.euler(q, qd, qdd, h)
-    return q_new, qd_new, dynamics.ball_euler(ball, ball_acc, h), jnp.stack(f_hand)
+    return q_new, qd_new, dynamics.ball_euler(ball, ball_acc, h), f_hand
 
 
 def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed, coriolis):
@@ -334,7 +336,7 @@ def _rollout(sc: Scenario, engine: str = "fast"):
         return jax.lax.scan(lambda s, k: reference_step(sc, su, s, k), initial_state(sc),
                             _scan_inputs(sc))
     state0 = initial_state(sc)
-    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.row_to_log(row)), (),
+    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, _kernel.merge_tree(row)), (),
                               state0)
     (state, _), log = jax.lax.scan(step, carry0, _scan_inputs(sc))
     return _kernel.from_state(state, state0), log
@@ -355,15 +357,15 @@ def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
         carry0 = (initial_state(sc), acc0)
     else:
         body, carry0 = _fast_scan(
-            sc, lambda row, acc: (_kernel.metrics_update(acc, row), None),
-            _kernel.metrics_init(acc0), initial_state(sc))
+            sc, lambda row, acc: (metrics.update(acc, row), None),
+            _kernel.split_tree(acc0), initial_state(sc))
     if checkpoint or engine != "reference":
         # the fast kernels always rematerialise: their reverse mode compiles in 88 s instead of
         # 140 s and runs 1.4x faster (batch 64, measured), and the forward pass is unchanged
         body = jax.checkpoint(body)
     (_, acc), _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
     if engine != "reference":
-        acc = _kernel.metrics_final(acc, acc0)
+        acc = _kernel.merge_tree(acc)
     return metrics.finalize(acc)
 
 

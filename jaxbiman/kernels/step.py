@@ -6,7 +6,8 @@ on tuples of scalars: the laws (``Controller.task`` / ``joint``, any
 :class:`~jaxbiman.adaptation.Law`), the torques and errors (:mod:`jaxbiman.control`), the
 object and its disturbances (:mod:`jaxbiman.dynamics`, ``Scenario.vibration`` / ``push``), the
 joint reference step (``trajectory.resolved_rates``), the failure checks
-(:mod:`jaxbiman.failure`) and the metrics (``metrics.update``). What is the engine's own: the
+(:mod:`jaxbiman.failure`) and the metrics (``metrics.update``, which the engine folds the
+rows of :func:`control_step` with directly). What is the engine's own: the
 O(n) arm recursions of :mod:`.arm` (an independent algorithm, tested equal to
 :mod:`jaxbiman.robot`), the Cholesky solves and where the fusion cuts go (:mod:`.xla`).
 
@@ -22,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import control, dynamics, failure, metrics, trajectory
+from .. import control, dynamics, failure, trajectory
 from ..algebra import Vec, concat, diagonal, merge, mtv, mv, norm, split, vec, where
 from ..payload import BallState
 from . import arm as K
@@ -31,7 +32,7 @@ from .xla import advance, cut, token
 
 __all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
            "task_errors", "controls", "physics", "check_failure", "log_row", "control_step",
-           "metrics_init", "metrics_update", "metrics_final", "row_to_log"]
+           "split_tree", "merge_tree"]
 
 ARMS = (0, 1)
 
@@ -66,8 +67,8 @@ def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
     """Vec-layout constants of scenario ``sc`` and the engine's setup arrays (bases (2, 3),
     p0 (2, 3), x0 (2, 3), R0 (2, 3, 3), axis (3,))."""
     dtype = jnp.result_type(sc.q0)
-    lay = lambda tree: jax.tree_util.tree_map(lambda x: split(jnp.asarray(x).astype(dtype)),
-                                              tree)
+    lay = lambda tree: split_tree(jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x).astype(dtype), tree))
     return Prepared(
         arm=K.constants(sc.arm, dtype), bases=split(bases), p0=split(p0), x0=split(x0),
         R0=tuple(_cols(R0[i]) for i in ARMS), R_rel=_cols(jnp.asarray(R0[0]).T @ R0[1]),
@@ -94,18 +95,27 @@ class State(NamedTuple):
 def to_state(s) -> State:
     """Split a ``SimState`` (arrays; arms on the leading axis) into :class:`State`."""
     ctrl = tuple(jax.tree_util.tree_map(lambda x, i=i: split(x[i]), s.control) for i in ARMS)
-    return State(split(s.q), split(s.qd), jax.tree_util.tree_map(split, s.ball), ctrl,
+    return State(split(s.q), split(s.qd), split_tree(s.ball), ctrl,
                  split(s.reference), s.alive, s.failure, s.failure_time, token())
 
 
-def _merge(tree):
+def split_tree(tree):
+    """Every array leaf of ``tree`` (a state, an accumulator, a model) split into the Vec
+    layout; the tree's classes stay."""
+    return jax.tree_util.tree_map(split, tree)
+
+
+def merge_tree(tree):
+    """Inverse of :func:`split_tree`: every Vec of ``tree`` merged back into an array (a log
+    row, an accumulator, a state)."""
     return jax.tree_util.tree_map(merge, tree, is_leaf=lambda x: isinstance(x, Vec))
 
 
 def from_state(st: State, like):
     """Merge :class:`State` back into a ``SimState`` shaped like ``like``."""
-    ctrl = jax.tree_util.tree_map(lambda *arms: jnp.stack(arms), *map(_merge, st.control))
-    return like.__class__(merge(st.q), merge(st.qd), _merge(st.ball), ctrl, merge(st.reference),
+    ctrl = jax.tree_util.tree_map(lambda *arms: jnp.stack(arms), *map(merge_tree, st.control))
+    return like.__class__(merge(st.q), merge(st.qd), merge_tree(st.ball), ctrl,
+                          merge(st.reference),
                           st.alive, st.failure, st.failure_time)
 
 
@@ -332,26 +342,3 @@ def control_step(p: Prepared, state: State, k, row_cls):
     new = new._replace(reference=ref.q_next)
     row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t)
     return new, row_cls(**row)
-
-
-# --------------------------------------------------------------------------- metrics
-
-
-def metrics_init(acc):
-    """Split a ``metrics.Accumulator`` (arrays) into the Vec layout."""
-    return acc.__class__(*(split(x) for x in acc))
-
-
-def metrics_update(acc, row):
-    """``metrics.update`` on the Vec layout (the same code)."""
-    return metrics.update(acc, row)
-
-
-def metrics_final(acc, like):
-    """Merge a Vec-layout accumulator back into ``like``'s array form."""
-    return like.__class__(*(merge(x) for x in acc))
-
-
-def row_to_log(row):
-    """Merge a Vec-layout row into the engine's ``Log`` row (arrays)."""
-    return _merge(row)
