@@ -27,7 +27,7 @@ from . import linalg
 
 __all__ = ["Vec", "vec", "split", "merge", "dot", "outer", "column", "mv", "mtv", "diag",
            "diagonal", "concat", "sum_last", "max_all", "apply", "maximum", "minimum", "where",
-           "zeros_like", "norm"]
+           "zeros_like", "norm", "safe_sqrt"]
 
 
 class Vec:
@@ -243,3 +243,10 @@ def zeros_like(x):
 def norm(v):
     """Euclidean norm of a vector, ()."""
     return jnp.sqrt(dot(v, v))
+
+
+def safe_sqrt(x):
+    """sqrt(x) for x >= 0 (an array) whose gradient is 0, not NaN, at x = 0 (the "double
+    where": the inner ``where`` keeps sqrt's infinite slope at 0 out of the backward pass)."""
+    positive = x > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)

@@ -3,6 +3,13 @@
 The ball is *dropped* when the hands are 2r apart; a run is *unstable* when its state turns
 non-finite or leaves :class:`Limits`. :func:`detect` is written in :mod:`jaxbiman.algebra`, so
 both engines run it; failures are data (flags and codes), never exceptions.
+
+Each check also gives a *margin*, the step's distance to failure as a fraction of its limit:
+``min(1 - d / 2r, 1 - max|qd| / qd_max, 1 - ||x - x*|| / e_max)`` (d: hand distance after the
+step). It is positive while the step holds and <= 0 on the step that fails, and, being a hard
+minimum of continuous functions of the state, continuous in every parameter across the boundary
+(``Summary.margin`` takes its minimum over the live steps; :mod:`jaxbiman.boundaries` finds its
+root). A non-finite state has margin -1.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .algebra import apply, max_all, norm, sum_last
+from .algebra import apply, max_all, norm, safe_sqrt, sum_last
 from .fields import param
 
 __all__ = ["NONE", "DROPPED", "UNSTABLE", "FAILURE_NAMES", "Limits", "Verdict", "detect"]
@@ -45,6 +52,7 @@ class Verdict(NamedTuple):
     alive: jax.Array  # bool: alive after the step
     failed_now: jax.Array  # bool: this step failed
     code: jax.Array  # int32: DROPPED or UNSTABLE (meaningful where failed_now)
+    margin: jax.Array  # float: distance to failure, fraction of the limit (<= 0 where failing)
 
 
 def detect(limits: Limits, radius, alive, state, qd, hands, e_x) -> Verdict:
@@ -58,12 +66,17 @@ def detect(limits: Limits, radius, alive, state, qd, hands, e_x) -> Verdict:
     """
     finite = reduce(lambda a, b: a & b,
                     [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(state)])
-    position_error = max_all(apply(jnp.sqrt, sum_last(e_x[..., :3] ** 2)))
-    unstable = (~finite) | (max_all(abs(qd)) > limits.max_joint_speed)
+    position_error = max_all(apply(safe_sqrt, sum_last(e_x[..., :3] ** 2)))  # 0 at t = 0
+    distance, speed = norm(hands[1] - hands[0]), max_all(abs(qd))
+    unstable = (~finite) | (speed > limits.max_joint_speed)
     unstable |= position_error > limits.max_position_error
-    dropped = norm(hands[1] - hands[0]) >= 2 * radius
+    dropped = distance >= 2 * radius
+    margin = jnp.minimum(jnp.minimum(1 - distance / (2 * radius),
+                                     1 - speed / limits.max_joint_speed),
+                         1 - position_error / limits.max_position_error)
+    margin = jnp.where(finite & jnp.isfinite(margin), margin, -1.0)
     code = jnp.where(unstable, UNSTABLE, DROPPED).astype(jnp.int32)
     # keep the last state within the limits: a blown-up state, even a finite one, would feed
     # inf/nan into the frozen steps' derivatives and so into every gradient (issue 8)
     return Verdict(alive & ~unstable, alive & ~(unstable | dropped), alive & (unstable | dropped),
-                   code)
+                   code, margin)

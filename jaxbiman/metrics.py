@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .algebra import apply, max_all, maximum, sum_last, where
+from .algebra import apply, max_all, maximum, minimum, safe_sqrt, sum_last, where
 from .failure import FAILURE_NAMES
 
 __all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "ORIENTATION_WEIGHT", "init", "update",
@@ -54,6 +54,7 @@ class Accumulator(NamedTuple):
     max_speed: jax.Array  # () max |qd| over both arms' joints, rad/s
     failure: jax.Array  # () int32
     failure_time: jax.Array  # () s
+    margin: jax.Array  # () min of the live steps' failure margins
 
 
 @jax.tree_util.register_dataclass
@@ -87,6 +88,11 @@ class Summary:
             drops at 2r).
         max_joint_speed: () largest |qd| of any joint while live, rad/s (the limit is
             ``Scenario.limits.max_joint_speed``).
+        margin: () the failure margin, dimensionless: the minimum over the live steps (the
+            failing one included) of ``min(1 - d/2r, 1 - max|qd|/qd_max,
+            1 - ||x - x*||/e_max)`` (:mod:`jaxbiman.failure`). In (0, 1] while the run holds,
+            <= 0 when it fails, continuous in the parameters across the boundary; a hard
+            minimum, so its gradient is that of the binding step and check.
     """
 
     completed: jax.Array
@@ -111,6 +117,7 @@ class Summary:
     duration_s: jax.Array
     max_hand_distance_m: jax.Array
     max_joint_speed: jax.Array
+    margin: jax.Array
 
     def __getitem__(self, key: str):
         return getattr(self, key)
@@ -120,19 +127,13 @@ class Summary:
         return [f.name for f in dataclasses.fields(self)]
 
 
-def safe_sqrt(x):
-    """sqrt(x) for x >= 0 whose gradient is 0, not NaN, at x = 0 (the "double where": the
-    inner ``where`` keeps sqrt's infinite slope at 0 out of the backward pass)."""
-    positive = x > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
-
-
 def init(n: int, dtype=float) -> Accumulator:
     """Empty accumulator for arms with n joints."""
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
     zero = jnp.zeros((), dtype)
     return Accumulator(zero, zero, z2, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
-                       zero, zero, jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype))
+                       zero, zero, jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype),
+                       jnp.ones((), dtype))
 
 
 def update(acc: Accumulator, row) -> Accumulator:
@@ -171,6 +172,7 @@ def update(acc: Accumulator, row) -> Accumulator:
         max_speed=keep_max(acc.max_speed, max_all(abs(row.qd))),
         failure=jnp.where(first_failure, row.failure, acc.failure),
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
+        margin=where(live, minimum(acc.margin, row.margin), acc.margin),
     )
 
 
@@ -200,6 +202,7 @@ def finalize(acc: Accumulator) -> Summary:
         duration_s=acc.time,
         max_hand_distance_m=acc.max_distance,
         max_joint_speed=acc.max_speed,
+        margin=acc.margin,
     )
 
 

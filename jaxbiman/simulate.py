@@ -96,6 +96,7 @@ class Log(NamedTuple):
     ball_position: jax.Array  # (N, 3) m
     alive: jax.Array  # (N,) bool, state at t was live
     failure: jax.Array  # (N,) int32, failure code after the step
+    margin: jax.Array  # (N,) the step's failure margin (failure.detect), <= 0 where it fails
 
 
 class _Setup(NamedTuple):
@@ -251,10 +252,11 @@ def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed,
     return (*carry, f_hand)
 
 
-def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t) -> SimState:
+def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t):
     """Drop and instability checks after the period (``failure.detect``), then freezing: after
     an instability the last state within the limits is kept. ``candidate`` is (q, qd, ball,
-    control) after the period; the new state's reference is set by the caller."""
+    control) after the period; the new state's reference is set by the caller. Returns
+    ``(new_state, margin)``, the margin of the step's checks."""
     q_new, qd_new, ball_new, _ = candidate
     hands = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
     v = failure.detect(sc.limits, sc.ball.radius, state.alive, (q_new, qd_new, ball_new),
@@ -264,11 +266,11 @@ def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t) 
     return SimState(*kept, reference=state.reference, alive=v.alive,
                     failure=jnp.where(v.failed_now, v.code, state.failure),
                     failure_time=jnp.where(v.failed_now, t + sc.control_dt,
-                                           state.failure_time))
+                                           state.failure_time)), v.margin
 
 
 def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t) -> Log:
+            xd_ref, ctrl_new, torques, f_hand, t, margin) -> Log:
     """The :class:`Log` row of the step (the state at t, what the controller did)."""
     task = jax.vmap(sc.controller.task.terms, axis_size=2)(ctrl_new.task)
     joint = jax.vmap(sc.controller.joint.terms, axis_size=2)(ctrl_new.joint)
@@ -281,7 +283,8 @@ def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, 
         joint_damping_diag=diagonal(joint.damping), tau=torques.total,
         tau_basic=torques.basic, tau_task=torques.task, tau_joint=torques.joint,
         hand_force=f_hand, hand_distance=jnp.linalg.norm(sensed.x[1] - sensed.x[0]),
-        ball_position=state.ball.position, alive=state.alive, failure=new.failure)
+        ball_position=state.ball.position, alive=state.alive, failure=new.failure,
+        margin=margin)
 
 
 def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
@@ -297,10 +300,10 @@ def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
     ctrl_new, torques, coriolis = controls(sc, state, sensed, err, ref)
     q_new, qd_new, ball_new, f_hand = physics(sc, su, state, torques.total, t, sensed,
                                               coriolis)
-    new = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new), err, t)
+    new, margin = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new), err, t)
     new = new._replace(reference=ref.q_next)
     return new, log_row(sc, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques,
-                        f_hand, t)
+                        f_hand, t, margin)
 
 
 def _scan_inputs(sc: Scenario):

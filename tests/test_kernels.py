@@ -237,9 +237,11 @@ def test_arm_kernels_equal_pinocchio(states, fast_terms):
 
 LEAF_STEPS = 40
 #: leaves that cannot move a 40-step hybrid_external log, each for a stated reason: the smooth
-#: Coulomb sign's scale (the default arm has no friction), the joint limits (data for users,
-#: not in the dynamics), the ball radius and the failure limits (thresholds not reached).
-IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".ball.radius", ".limits.max_joint_speed",
+#: Coulomb sign's scale (the default arm has no friction) and the joint limits (data for users,
+#: not in the dynamics) and the failure limits (thresholds not reached; their margins do not
+#: bind, the drop margin being the smallest). The ball radius moves the log's margin column
+#: (Log.margin, the drop margin) though the ball is not dropped.
+IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".limits.max_joint_speed",
                ".limits.max_position_error"}
 
 

@@ -280,10 +280,10 @@ def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed, coriolis, c=iden
 # --------------------------------------------------------------------------- stage 5
 
 
-def check_failure(p: Prepared, state: State, candidate, err, t, c=identity) -> State:
+def check_failure(p: Prepared, state: State, candidate, err, t, c=identity):
     """Stage 5: ``failure.detect`` after the physics of the period, then freezing.
     ``candidate`` is (q, qd, ball, control) after the period; the caller sets the new state's
-    reference."""
+    reference. Returns ``(new_state, margin)``."""
     q_new, qd_new, ball_new, _ = candidate
     hands = Vec(p.bases[i] + vec(K.chain(p.arm, q_new[i], c).origins[-1]) for i in ARMS)
     v = failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new), qd_new,
@@ -294,14 +294,14 @@ def check_failure(p: Prepared, state: State, candidate, err, t, c=identity) -> S
     return State(*kept, reference=state.reference, alive=v.alive,
                  failure=jnp.where(v.failed_now, v.code, state.failure),
                  failure_time=jnp.where(v.failed_now, t + p.dt, state.failure_time),
-                 token=advance(state.token))
+                 token=advance(state.token)), v.margin
 
 
 # --------------------------------------------------------------------------- stage 6
 
 
 def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t) -> dict:
+            xd_ref, ctrl_new, torques, f_hand, t, margin) -> dict:
     """The log row of the step in the Vec layout (fields of the engine's ``Log``)."""
     arms = lambda f: Vec(f(i) for i in ARMS)
     task = [p.controller.task.terms(ctrl_new[i].task) for i in ARMS]
@@ -320,7 +320,8 @@ def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sense
         tau=arms(lambda i: torques[i].total), tau_basic=arms(lambda i: torques[i].basic),
         tau_task=arms(lambda i: torques[i].task), tau_joint=arms(lambda i: torques[i].joint),
         hand_force=Vec(f_hand), hand_distance=norm(sensed.x[1] - sensed.x[0]),
-        ball_position=state.ball.position, alive=state.alive, failure=new.failure)
+        ball_position=state.ball.position, alive=state.alive, failure=new.failure,
+        margin=margin)
 
 
 def control_step(p: Prepared, state: State, k, row_cls):
@@ -338,7 +339,8 @@ def control_step(p: Prepared, state: State, k, row_cls):
     tau_u = tuple(tq.total for tq in torques)
     q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, tau_u, t,
                                               sensed, coriolis, c)
-    new = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new), err, t, c)
+    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new), err, t, c)
     new = new._replace(reference=ref.q_next)
-    row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t)
+    row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t,
+                  margin)
     return new, row_cls(**row)
