@@ -7,6 +7,8 @@ float32 and :func:`paper_scenario` warns once.
 """
 
 from .adaptation import AdaptiveLaw, AdaptiveState, Law
+from .boundaries import Boundary, boundary
+from .boundaries import sensitivity as boundary_sensitivity
 from .control import Controller
 from .disturbance import ArmDisturbance, ObjectDisturbance, Push, Vibration
 from .failure import Limits
@@ -39,6 +41,9 @@ __version__ = "0.1.0"
 __all__ = [
     "AdaptiveLaw",
     "AdaptiveState",
+    "Boundary",
+    "boundary",
+    "boundary_sensitivity",
     "Law",
     "ObjectDisturbance",
     "ArmDisturbance",

@@ -21,6 +21,7 @@ from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
+           "log_gains", "with_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
            "EFFORT_WEIGHT", "FAILURE_PENALTY"]
@@ -113,14 +114,14 @@ def _check_descent(who: str, steps, learning_rate, optimizer) -> None:
                          f"finite > 0")
 
 
-def _log_gains(sc: Scenario, paths) -> dict:
+def log_gains(sc: Scenario, paths) -> dict:
     """``{path: log(gain)}`` at ``paths``, in the scenario's precision (the inverse of
-    :func:`_with_gains`)."""
+    :func:`with_gains`)."""
     dtype = jnp.result_type(sc.q0)
     return {p: jnp.log(jnp.asarray(get_path(sc, p), dtype)) for p in paths}
 
 
-def _with_gains(sc: Scenario, theta: dict) -> Scenario:
+def with_gains(sc: Scenario, theta: dict) -> Scenario:
     """``sc`` with the gains exp(theta[path]) at each path."""
     for p, v in theta.items():
         sc = set_path(sc, p, jnp.exp(v))
@@ -286,11 +287,11 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     _check_descent("tune", steps, learning_rate, optimizer)
     horizon = base.n_steps * float(base.control_dt)
     cost = cost or (lambda s: default_cost(s, horizon=horizon))
-    theta = {p: v[None] for p, v in _log_gains(base, paths).items()}  # one run
+    theta = {p: v[None] for p, v in log_gains(base, paths).items()}  # one run
     log_bounds = _log_bounds(bounds, base, paths, jnp.result_type(base.q0), "tune")
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
     # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
-    loss = lambda th: cost(evaluate(_with_gains(base, th), engine="reference"))  # noqa: E731
+    loss = lambda th: cost(evaluate(with_gains(base, th), engine="reference"))  # noqa: E731
     # optax.adam(lr) is scale_by_adam, then scale(-lr): the learning rate is the run's scale
     opt = optimizer or optax.chain(optax.scale_by_adam(), optax.scale(-1.0))
     start = theta
@@ -299,9 +300,9 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
         scales=[1.0 if optimizer else learning_rate], log_bounds=log_bounds, progress=progress,
         compiling=f"compiling the gradient of the cost over {base.n_steps} control steps ...")
     done = base.n_steps * np.arange(1, steps + 2)
-    history = _exact_start(history, base, start, _log_gains(base, paths))
+    history = _exact_start(history, base, start, log_gains(base, paths))
     theta = {p: v[0] for p, v in theta.items()}
-    return TuneResult(_with_gains(base, theta), costs[:, 0],
+    return TuneResult(with_gains(base, theta), costs[:, 0],
                       {p: v[:, 0] for p, v in history.items()}, seconds, compile_seconds,
                       forward_steps=done, backward_steps=done)
 
@@ -338,10 +339,10 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
             raise ValueError(f"sensitivity: {p} must be > 0 (derivatives are in log space), got "
                              f"{np.asarray(get_path(base, p))}")
     dtype = jnp.result_type(base.q0)
-    theta = _log_gains(base, paths)
+    theta = log_gains(base, paths)
 
     def outputs(th):
-        return _outputs(evaluate(_with_gains(base, th), engine="reference"))
+        return _outputs(evaluate(with_gains(base, th), engine="reference"))
 
     jac = jax.jit(jax.jacrev(outputs))(theta)  # {path: (2, *shape)}
     forward = jax.jit(outputs)
@@ -492,7 +493,7 @@ class RobustObjective:
 
     def theta0(self) -> dict:
         """The initial log-gains ``{path: log(value in base)}``."""
-        return _log_gains(self.base, self.paths)
+        return log_gains(self.base, self.paths)
 
     def clip(self, theta: dict) -> dict:
         """``theta`` projected into the bounds (log space); leaves may carry batch axes."""
@@ -500,7 +501,7 @@ class RobustObjective:
 
     def scenario(self, theta: dict) -> Scenario:
         """The base scenario with the gains exp(theta)."""
-        return _with_gains(self.base, theta)
+        return with_gains(self.base, theta)
 
     def _training(self, train):
         batched, in_axes = self._batched
@@ -519,7 +520,7 @@ class RobustObjective:
         """The batch cost at the log-gains ``theta`` on the training conditions ``train``
         (``{path: (B,) values}`` on the objective's paths, may be traced; default its own)."""
         batched, in_axes = self._training(train)
-        costs = jax.vmap(self._rollout_cost, in_axes=(in_axes,))(_with_gains(batched, theta))
+        costs = jax.vmap(self._rollout_cost, in_axes=(in_axes,))(with_gains(batched, theta))
         return batch_cost(costs, self.cvar)
 
     def __call__(self, theta: dict):
