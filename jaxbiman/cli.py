@@ -1,4 +1,5 @@
-"""Command line: ``jaxbiman {info,reproduce,sweep,tune,bench}``; parses, then calls the layers."""
+"""Command line: ``jaxbiman {info,reproduce,sweep,tune,boundary,bench}``; parses, then calls the
+layers."""
 
 from __future__ import annotations
 
@@ -137,7 +138,8 @@ def _read_json(path, flag: str = "--scenario-file") -> dict:
 
 
 #: the paper scenario each command starts from when neither --scenario nor --gains says
-DEFAULT_SCENARIO = {"sweep": "task_space", "tune": "hybrid_external"}
+DEFAULT_SCENARIO = {"sweep": "task_space", "tune": "hybrid_external",
+                    "boundary": "task_space_external"}
 
 
 def _gains_doc(args):
@@ -215,6 +217,56 @@ def _sweep(args) -> int:
     (out / "results.tsv").write_text("\n".join(rows) + "\n")
     done = int(np.sum(res["completed"]))
     print(json.dumps({"conditions": n, "completed": done, "out": str(out)}))
+    return 0
+
+
+def _parse_bracket(text: str):
+    """``--along PATH=LO:HI``: the traced path and its bracket."""
+    path, eq, values = text.partition("=")
+    try:
+        parts = values.split(":")
+        if not eq or len(parts) != 2:
+            raise ValueError("wants PATH=LO:HI")
+        lo, hi = (float(v) for v in parts)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--along {text!r}: {err} (e.g. "
+                                         f"push.amplitude=10:400)") from None
+    return path, (lo, hi)
+
+
+def _boundary(args) -> int:
+    import json
+
+    import numpy as np
+
+    from . import plots, progress
+    from .boundaries import boundary, sensitivity, sensitivity_table
+
+    names = [path for path, _ in args.across]
+    twice = sorted({k for k in names if names.count(k) > 1})
+    if twice:
+        raise UsageError(f"--across {twice[0]} is given more than once; give each path once")
+    overrides = {"n_steps": args.steps} if args.steps else {}
+    base = _base_scenario(args, substeps=args.substeps, **overrides)
+    along, bracket = args.along
+    show = progress.printer()
+    n = int(np.prod([len(v) for _, v in args.across])) if args.across else 1
+    res = boundary(base, along, dict(args.across), bracket=bracket, tol=args.tol,
+                   engine=args.engine, progress=show)
+    out = res.save(args.out)
+    (out / "scenario.json").write_text(json.dumps(base.to_dict(), indent=1))
+    label = args.scenario_file or args.scenario
+    plots.fig_boundary({label: res}).savefig(out / "boundary.png", dpi=90)
+    print(res.table())
+    if args.sensitivity:
+        show("d(critical)/d log(gain) by the implicit function theorem ...")
+        sens = sensitivity(res, base)
+        (out / "sensitivity.json").write_text(json.dumps(sens, indent=1))
+        table = sensitivity_table(res, sens)
+        (out / "sensitivity.txt").write_text(table + "\n")
+        print(table)
+    print(json.dumps({"points": n, "found": int(np.sum(res.status == "found")),
+                      "rollouts": int(res.rollouts.sum()), "out": str(out)}))
     return 0
 
 
@@ -465,6 +517,39 @@ def build_parser() -> argparse.ArgumentParser:
                          "Scenario.with_gains), tuned_scenario.json, cost.png; with --train "
                          "also heldout.md/json and, with --compare cma, tuned_cma.json")
     tu.set_defaults(func=_tune, parser=tu)
+    bo = sub.add_parser("boundary", help="trace the success boundary: the critical value of one "
+                        "parameter at each point of a grid (root-finding on the failure "
+                        "margin)", formatter_class=_HELP)
+    bo.add_argument("--along", type=_parse_bracket, required=True, metavar="PATH=LO:HI",
+                    help="the traced scalar field and its bracket, e.g. push.amplitude=10:400")
+    bo.add_argument("--across", action="append", type=_parse_axis, default=[],
+                    metavar="PATH=VALUES", help="the grid of other conditions, e.g. "
+                    "push.frequency=0.2,1,5,10 (repeat for a grid; default: the scenario "
+                    "alone)")
+    bo.add_argument("--scenario-file", default=None, metavar="FILE",
+                    help="start from this scenario (JSON of Scenario.to_dict) instead of "
+                         "--scenario")
+    bo.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
+                    help="paper scenario to start from (default: the one --gains was tuned "
+                         "on, else task_space_external)")
+    bo.add_argument("--gains", default=None, metavar="FILE",
+                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
+    bo.add_argument("--tol", type=_positive_float, default=None,
+                    help="bracket width at which a point is done (default: (HI - LO) / 1000)")
+    bo.add_argument("--steps", type=_positive_int, default=None,
+                    help="control steps (default: one period of the trajectory)")
+    bo.add_argument("--substeps", type=_positive_int, default=1,
+                    help="physics steps per control step")
+    bo.add_argument("--engine", default="reference", choices=["fast", "reference"],
+                    help="engine of the batched margin and its derivative (the reference's "
+                         "forward mode compiles in ~7 s; the fast one's in ~1 min)")
+    bo.add_argument("--sensitivity", action="store_true",
+                    help="also d(critical)/d log(gain) of every gain (implicit function "
+                         "theorem; sensitivity.txt, sensitivity.json)")
+    bo.add_argument("--out", default="out/boundary",
+                    help="output folder: boundary.txt, boundary.json, boundary.png, "
+                         "scenario.json")
+    bo.set_defaults(func=_boundary, parser=bo)
     b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)",
                        formatter_class=_HELP)
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats")

@@ -17,7 +17,7 @@ from .animation import animate, save_gif
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
            "TASK_COLOURS", "axis_label", "fig_tuning_cost", "fig_tuning_runs", "fig_pareto",
-           "fig_gain_changes", "animate", "save_gif"]
+           "fig_gain_changes", "fig_boundary", "animate", "save_gif"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -439,4 +439,55 @@ def fig_gain_changes(initial: dict, tuned: dict):
     ax.set_xlabel("gain entry")
     ax.set_ylabel("log10(tuned / initial)")
     ax.legend(fontsize=8)
+    return fig
+
+
+def fig_boundary(traced: dict, gridded: dict | None = None):
+    """Traced success boundaries, and beside them the same boundaries read off dense grids.
+
+    Args:
+        traced: ``{label: Boundary}`` with one ``across`` axis (or none), e.g. two controllers.
+        gridded: optional ``{label: grid_boundary(...) dict}``; a second panel shows, per across
+            value, the band between the grid's last holding and first failing values with the
+            traced points on top.
+
+    Found points are dots on a line; points that hold at the bracket's top are up-triangles at
+    the top, those that fail at its bottom down-triangles at the bottom.
+    """
+    panels = 2 if gridded else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 3.8), squeeze=False,
+                             constrained_layout=True)
+    first = next(iter(traced.values()))
+    across = next(iter(first.conditions), None)
+
+    def draw(ax, title):
+        for k, (label, b) in enumerate(traced.items()):
+            colour = f"C{k}"
+            xs = b.conditions[across] if across else np.zeros(len(b.critical))
+            found = b.status == "found"
+            ax.plot(xs[found], b.critical[found], "-o", color=colour, ms=4,
+                    label=f"{label} (traced, {int(b.rollouts.sum())} rollouts)")
+            up, down = b.status == "above", b.status == "below"
+            ax.plot(xs[up], b.holds[up], "^", color=colour, ms=7, mfc="none")
+            ax.plot(xs[down], b.fails[down], "v", color=colour, ms=7, mfc="none")
+        if across and np.all(first.conditions[across] > 0) and np.ptp(
+                np.log10(first.conditions[across])) > 1:
+            ax.set_xscale("log")
+        ax.set_xlabel(axis_label(across) if across else "")
+        ax.set_ylabel(f"critical {axis_label(first.along)}")
+        ax.set_title(title, fontsize=9)
+
+    draw(axes[0, 0], "traced (^: holds at the bracket's top)")
+    if gridded:
+        ax = axes[0, 1]
+        for k, (label, g) in enumerate(gridded.items()):
+            top = np.where(np.isfinite(g["first_failing"]), g["first_failing"],
+                           g["last_holding"])
+            ax.fill_between(g["across"], g["last_holding"], top, step=None, alpha=0.3,
+                            color=f"C{k}", label=f"{label} (grid: last holding to first "
+                                                 f"failing)")
+        draw(ax, "dense grid (bands) and traced (dots)")
+        ax.legend(fontsize=7)
+    else:
+        axes[0, 0].legend(fontsize=7)
     return fig

@@ -126,3 +126,16 @@ def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
     assert r.boundaries[1].critical[0] == pytest.approx(r.critical[r.best_at, 0])
     with pytest.raises(ValueError, match="steps = 0"):
         tune_margin(base, ALONG, {}, ["controller.kappa"], bracket=(1.0, 60.0), steps=0)
+
+
+def test_cli_writes_the_table_json_and_figure(tmp_path, capsys):
+    from jaxbiman import cli
+
+    out = tmp_path / "b"
+    assert cli.main(["--no-cache", "boundary", "--scenario", "task_space", "--steps", "300",
+                     "--along", "vibration.amplitude=1:60", "--across",
+                     "vibration.frequency=50,100", "--tol", "1", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "found" in text and '"found": 2' in text
+    for name in ("boundary.txt", "boundary.json", "boundary.png", "scenario.json"):
+        assert (out / name).stat().st_size > 0, name

@@ -384,6 +384,12 @@ def _cli_error(argv, capsys):
     (["tune", "--param", "controller.margin", "--lr", "nan"], "--lr: wants a finite number"),
     (["tune", "--param", "controller.margin_space", "--updates", "1", "--steps-horizon", "5"],
      "controller.margin_space is not a real"),
+    (["boundary", "--along", "push.amplitude=10"], "wants PATH=LO:HI"),
+    (["boundary", "--along", "push.amplitude=400:10"], "bracket = (400.0, 10.0)"),
+    (["boundary", "--along", "push.amplitud=10:400"], "along = 'push.amplitud'"),
+    (["boundary", "--along", "push.amplitude=10:400", "--tol", "0"], "--tol: wants"),
+    (["boundary", "--along", "push.amplitude=10:400", "--across", "push.frequency=1",
+      "--across", "push.frequency=2"], "more than once"),
 ])
 def test_cli_user_errors_are_one_line_and_exit_2(argv, words, capsys):
     line = _cli_error(argv, capsys)
