@@ -64,6 +64,11 @@ class Boundary:
         fails: (N,) smallest evaluated value that fails (hi if none).
         margin: (N,) ``Summary.margin`` at ``holds``; slope: (N,) its derivative along.
         status: (N,) one of :data:`STATUSES`.
+        jump: (N,) bool, a found point whose margin at ``holds`` is more than twice what its
+            slope removes over the final bracket: the run fails by a jump of the margin (an
+            instability within one step), not by a continuous crossing. The boundary is still
+            where the outcome changes, but the implicit derivative there is the linearised
+            margin's, not proven to be the jump's: check it by finite differences.
         rollouts: (N,) rollouts that advanced each point (the two bracket ends included; two
             per iteration).
         batched_rollouts: rollouts run in all (the batch is evaluated whole each iteration,
@@ -84,6 +89,7 @@ class Boundary:
     margin: np.ndarray
     slope: np.ndarray
     status: np.ndarray
+    jump: np.ndarray
     rollouts: np.ndarray
     batched_rollouts: int
     iterations: int
@@ -96,13 +102,16 @@ class Boundary:
         """Plain-text table: one row per across point."""
         names = list(self.conditions)
         head = "".join(f"{n:>18}" for n in names) + f"  {'critical':>11} {'holds':>11} " \
-            f"{'fails':>11} {'status':>8} {'rollouts':>8}"
+            f"{'fails':>11} {'status':>8} {'rollouts':>8} {'margin@holds':>12} crossing"
         lines = [f"boundary of {self.along} in [{self.bracket[0]:g}, {self.bracket[1]:g}], "
                  f"tol {self.tol:g}", head]
         for i in range(len(self.critical)):
             cells = "".join(f"{self.conditions[n][i]:>18g}" for n in names)
+            crossing = "" if self.status[i] != "found" else (
+                "jump" if self.jump[i] else "continuous")
             lines.append(f"{cells}  {self.critical[i]:11.4g} {self.holds[i]:11.4g} "
-                         f"{self.fails[i]:11.4g} {self.status[i]:>8} {self.rollouts[i]:8d}")
+                         f"{self.fails[i]:11.4g} {self.status[i]:>8} {self.rollouts[i]:8d} "
+                         f"{self.margin[i]:12.3g} {crossing}")
         lines.append(f"{int(self.rollouts.sum())} rollouts advanced the points; "
                      f"{self.batched_rollouts} run in {self.iterations + 1} batched calls, "
                      f"{self.seconds:.1f} s ({self.compile_seconds:.1f} s compiling, "
@@ -296,12 +305,14 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
     estimate = np.where(np.isfinite(estimate), np.clip(estimate, holds, fails),
                         0.5 * (holds + fails))
     critical = np.where(status == "found", estimate, np.nan)
+    jump = (status == "found") & (m_h > 2 * np.abs(s_h) * (fails - holds))
     return Boundary(
         along=along, bracket=(lo, hi), tol=tol,
         axes={k: np.asarray(v, float) for k, v in across.items()},
         conditions={k: np.asarray(v, float) for k, v in conditions.items()},
         critical=critical, holds=holds, fails=fails, margin=m_h, slope=s_h, status=status,
-        rollouts=rollouts, batched_rollouts=2 * n * (iterations + 1), iterations=iterations,
+        jump=jump, rollouts=rollouts, batched_rollouts=2 * n * (iterations + 1),
+        iterations=iterations,
         seconds=time.perf_counter() - t0, compile_seconds=compile_seconds, engine=engine,
         scenario=base.to_dict())
 
@@ -370,8 +381,11 @@ def sensitivity_table(result: Boundary, sens: dict, top: int | None = None) -> s
             "base" for i in range(len(result.critical))]
     rows = sorted(sens["rows"], key=lambda r: -np.nanmax(np.abs(r["d_critical"])))[:top]
     unit = result.along
+    jumps = [cols[i] for i in np.nonzero(result.jump)[0]]
+    note = (f" (crossings by a jump, the derivative unproven: {'; '.join(jumps)})"
+            if jumps else "")
     lines = [f"d(critical {unit}) / d log(gain), at the critical values "
-             + ", ".join(f"{c:.4g}" for c in result.critical),
+             + ", ".join(f"{c:.4g}" for c in result.critical) + note,
              "", "| gain | value | " + " | ".join(cols) + " |",
              "|---|---:|" + "---:|" * len(cols)]
     for r in rows:

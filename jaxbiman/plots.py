@@ -261,13 +261,27 @@ def _success(ax, ux, uy, codes, names, colours):
               loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)
 
 
-def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
+def _overlay(ax, ux, uy, traced, x, y):
+    """A traced boundary (``along`` = x, one ``across`` axis = y) on a map drawn on the grid's
+    index positions: the critical values interpolated between the cells' centres."""
+    if traced.along != x or list(traced.conditions) != [y]:
+        raise ValueError(f"fig_sweep_maps: a boundary traced along {traced.along!r} across "
+                         f"{list(traced.conditions)} cannot be drawn on the {x!r} x {y!r} map")
+    found = (traced.status == "found") & (traced.critical >= ux[0]) & (traced.critical <= ux[-1])
+    ys = np.interp(traced.conditions[y][found], uy, np.arange(len(uy)))
+    xs = np.interp(traced.critical[found], ux, np.arange(len(ux)))
+    ax.plot(xs, ys, "--o", color="w", mec="k", ms=4, lw=1.5, label="traced boundary")
+
+
+def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS, boundaries=None):
     """Success maps and heat maps of two-axis sweeps, one row per controller.
 
     Args:
         results: ``{label: run_sweep result}`` over the same grid (e.g. two controllers).
         x, y: the two swept paths.
         metrics: ``(field, label, components)`` triples drawn after the success map.
+        boundaries: optional ``{label: Boundary}`` traced along x across y
+            (:func:`jaxbiman.boundary`); each is drawn, dashed white, on its row's maps.
 
     Each row: the success map (completed in green, failed in red; left out, and said in the
     next title, when every run completed), then
@@ -297,6 +311,8 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
             axes[r, 0].set_title(f"{label}: completed {int(done.sum())} of {done.size}",
                                  fontsize=9)
             _grid_axes(axes[r, 0], x, y)
+            if boundaries and label in boundaries:
+                _overlay(axes[r, 0], ux, uy, boundaries[label], x, y)
         for k, (metric, name, comps) in enumerate(metrics):
             ax = axes[r, first + k]
             if not done.any():  # nothing completed: when it failed, then nothing else
@@ -312,6 +328,8 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS):
                 continue
             _, _, img, _ = sweep_grid(results[label], x, y, metric, comps)
             _heat(ax, ux, uy, img, done, name)
+            if boundaries and label in boundaries:
+                _overlay(ax, ux, uy, boundaries[label], x, y)
             note = f" (all {done.size} completed)" if done.all() and k == 0 else ""
             ax.set_title(f"{label}: {name.split(' (')[0]}{note}", fontsize=9)
             _grid_axes(ax, x, y)

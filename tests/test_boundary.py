@@ -60,7 +60,7 @@ def test_boundary_equals_the_dense_grid_with_5x_fewer_rollouts(traced, dense):
     # the grid's boundary lies in [last holding, last holding + 1 N]
     assert np.all(np.abs(traced.critical - (last_holding + 0.5)) <= 1.0)
     assert np.all(traced.fails - traced.holds <= traced.tol)
-    assert np.all(traced.margin > 0)
+    assert np.all(traced.margin > 0) and not traced.jump.any()  # a continuous crossing
     assert np.all(traced.rollouts * 5 <= GRID.size), traced.rollouts
     assert traced.batched_rollouts * 5 <= dense.margin.size
 

@@ -69,6 +69,31 @@ def test_every_axis_of_the_sweep_maps_is_labelled():
                                "push.amplitude", "push.frequency")
     assert _unlabelled(fig) == []
     plots.plt.close(fig)
+    # a traced boundary on the maps (a dashed line on the index grid) and beside its grid band
+    traced = _boundary([2.5, 1.5], ["found", "found"])
+    fig = plots.fig_sweep_maps({"task space": result(done)}, "push.amplitude", "push.frequency",
+                               boundaries={"task space": traced})
+    lines = [ln for ax in fig.axes for ln in ax.lines if ln.get_label() == "traced boundary"]
+    assert lines and np.allclose(lines[0].get_xdata(), [1.5, 0.5])  # 2.5 N: between cells 1, 2
+    plots.plt.close(fig)
+    band = jb.boundaries.grid_boundary(result(done), "push.amplitude", "push.frequency")
+    np.testing.assert_array_equal(band["last_holding"], [3.0, 1.0])
+    np.testing.assert_array_equal(band["first_failing"], [np.nan, 2.0])
+    fig = plots.fig_boundary({"task space": traced}, {"task space": band})
+    assert _unlabelled(fig) == []
+    plots.plt.close(fig)
+
+
+def _boundary(critical, status):
+    n = len(critical)
+    return jb.Boundary(
+        along="push.amplitude", bracket=(1.0, 3.0), tol=0.1,
+        axes={"push.frequency": np.array([10.0, 20.0])},
+        conditions={"push.frequency": np.array([10.0, 20.0])}, critical=np.array(critical),
+        holds=np.array(critical) - 0.05, fails=np.array(critical) + 0.05,
+        margin=np.full(n, 1e-3), slope=np.full(n, -0.1), status=np.array(status),
+        jump=np.zeros(n, bool), rollouts=np.full(n, 6), batched_rollouts=6 * n, iterations=2,
+        seconds=1.0, compile_seconds=0.5, engine="reference")
 
 
 def test_every_axis_of_the_tuning_figures_is_labelled():
