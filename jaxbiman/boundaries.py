@@ -38,7 +38,7 @@ from jax.flatten_util import ravel_pytree
 from .scenarios import Scenario, get_path, scalar_fields, set_path, validate
 from .simulate import evaluate
 from .sweep import batched_scenario, grid
-from .tuning import GAINS, log_gains, with_gains
+from .tuning import GAINS, log_gains, positive_gains, with_gains
 
 __all__ = ["Boundary", "boundary", "sensitivity", "sensitivity_table", "grid_boundary",
            "STATUSES"]
@@ -62,7 +62,8 @@ class Boundary:
             kept inside [holds, fails]; nan unless ``status == 'found'``.
         holds: (N,) largest evaluated value that holds (lo if none).
         fails: (N,) smallest evaluated value that fails (hi if none).
-        margin: (N,) ``Summary.margin`` at ``holds``; slope: (N,) its derivative along.
+        margin: (N,) ``Summary.margin`` at ``holds`` (at lo where ``below``); slope: (N,) its
+            derivative along.
         status: (N,) one of :data:`STATUSES`.
         jump: (N,) bool, a found point whose margin at ``holds`` is more than twice what its
             slope removes over the final bracket: the run fails by a jump of the margin (an
@@ -279,7 +280,7 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
         m, s = jax.device_get(compiled(batched, jnp.asarray(x.reshape(-1), dtype)))
         return np.asarray(m, float).reshape(2, n), np.asarray(s, float).reshape(2, n)
 
-    (m_lo, m_hi), (s_lo, _) = run(np.stack([np.full(n, lo), np.full(n, hi)]))
+    (m_lo, m_hi), (s_lo, s_hi) = run(np.stack([np.full(n, lo), np.full(n, hi)]))
     rollouts = np.full(n, 2)
     below, above = m_lo <= 0, m_hi > 0
     holds, fails, m_h, s_h = np.full(n, lo), np.full(n, hi), m_lo, s_lo
@@ -296,11 +297,13 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
         rollouts = rollouts + 2 * active
         active = active & (fails - holds > tol)
         if progress:
+            widest = np.max(np.where(active, fails - holds, 0.0))
             progress(f"boundary iteration {iterations}: {int(active.sum())} of {n} points "
-                     f"still open, widest bracket {np.max(fails - holds):.4g}")
+                     f"still open, widest open bracket {widest:.4g}")
     status = np.where(below, "below", np.where(above, "above", np.where(
         fails - holds > tol, "max_iter", "found")))
     holds, fails = np.where(above, hi, holds), np.where(below, lo, fails)
+    m_h, s_h = np.where(above, m_hi, m_h), np.where(above, s_hi, s_h)
     estimate = _newton(holds, m_h, s_h)
     estimate = np.where(np.isfinite(estimate), np.clip(estimate, holds, fails),
                         0.5 * (holds + fails))
@@ -332,11 +335,7 @@ def sensitivity(result: Boundary, base: Scenario, paths=None, *,
     """
     if paths is None:  # every gain of the laws in use (a law switched off has zero gains)
         paths = [p for p in GAINS if np.all(np.asarray(get_path(base, p)) > 0)]
-    paths = [p for p in paths if np.size(get_path(base, p)) > 0]
-    for p in paths:
-        if np.any(np.asarray(get_path(base, p)) <= 0):
-            raise ValueError(f"boundary.sensitivity: {p} must be > 0 (derivatives are in log "
-                             f"space), got {np.asarray(get_path(base, p))}")
+    paths = positive_gains(base, paths, "boundary_sensitivity")
     dtype = jnp.result_type(base.q0)
     n = len(result.holds)
     theta = log_gains(base, paths)

@@ -242,6 +242,7 @@ def _boundary(args) -> int:
     from . import plots, progress
     from .boundaries import boundary, sensitivity, sensitivity_table
 
+    args.across = args.across or []
     names = [path for path, _ in args.across]
     twice = sorted({k for k in names if names.count(k) > 1})
     if twice:
@@ -406,6 +407,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _scenario_options(parser, command: str) -> None:
+    """--scenario-file, --scenario and --gains: where a study's scenario comes from."""
+    from .scenarios import PAPER_SCENARIOS
+
+    parser.add_argument("--scenario-file", default=None, metavar="FILE",
+                        help="start from this scenario (JSON of Scenario.to_dict, e.g. a "
+                             "sweep's scenario.json or tune's tuned_scenario.json) instead of "
+                             "--scenario")
+    parser.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
+                        help="paper scenario to start from (default: the one --gains was tuned "
+                             f"on, else {DEFAULT_SCENARIO[command]})")
+    parser.add_argument("--gains", default=None, metavar="FILE",
+                        help="set these gains first: a tune tuned.json (or {path: value} JSON)")
+
+
+def _timing_options(parser) -> None:
+    """--steps and --substeps: the horizon and the physics step of each rollout."""
+    parser.add_argument("--steps", type=_positive_int, default=None,
+                        help="control steps (default: one period of the trajectory)")
+    parser.add_argument("--substeps", type=_positive_int, default=1,
+                        help="physics steps per control step")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per study); every option's help shows its default."""
     p = _Parser(
@@ -439,25 +463,14 @@ def build_parser() -> argparse.ArgumentParser:
                           "paper's ambiguities (readings.md, readings.json; about 2.5 minutes "
                           "more on 2 cores)")
     rep.set_defaults(func=_reproduce, parser=rep)
-    from .scenarios import PAPER_SCENARIOS
 
     sw = sub.add_parser("sweep", help="evaluate a scenario over a grid of parameters (vmap, "
                         "resumable)", formatter_class=_HELP)
-    sw.add_argument("--scenario-file", default=None, metavar="FILE",
-                    help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
-                         "scenario.json or tune's tuned_scenario.json) instead of --scenario")
-    sw.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
-                    help="paper scenario to start from (default: the one --gains was tuned "
-                         "on, else task_space)")
-    sw.add_argument("--gains", default=None, metavar="FILE",
-                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
+    _scenario_options(sw, "sweep")
     sw.add_argument("--axis", action="append", type=_parse_axis, required=True,
                     metavar="PATH=VALUES", help="e.g. vibration.amplitude=0:20:21 or "
                     "vibration.frequency=50,100,200 (repeat for a grid)")
-    sw.add_argument("--steps", type=_positive_int, default=None,
-                    help="control steps (default: one period of the trajectory)")
-    sw.add_argument("--substeps", type=_positive_int, default=1,
-                    help="physics steps per control step")
+    _timing_options(sw)
     sw.add_argument("--chunk", type=_positive_int, default=256,
                     help="conditions per compiled call")
     sw.add_argument("--engine", default="fast", choices=["fast", "reference"],
@@ -470,14 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=_sweep, parser=sw)
     tu = sub.add_parser("tune", help="tune gains by gradient descent through the rollout",
                         formatter_class=_HELP)
-    tu.add_argument("--scenario-file", default=None, metavar="FILE",
-                    help="start from this scenario (JSON of Scenario.to_dict, e.g. a sweep's "
-                         "scenario.json or tune's tuned_scenario.json) instead of --scenario")
-    tu.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
-                    help="paper scenario to start from (default: the one --gains was tuned "
-                         "on, else hybrid_external)")
-    tu.add_argument("--gains", default=None, metavar="FILE",
-                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
+    _scenario_options(tu, "tune")
     tu.add_argument("--param", action="append", required=True, metavar="PATH",
                     help="gain to tune, e.g. controller.margin (repeatable)")
     tu.add_argument("--train", type=_parse_conditions, default=None, metavar="SPEC",
@@ -522,24 +528,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "margin)", formatter_class=_HELP)
     bo.add_argument("--along", type=_parse_bracket, required=True, metavar="PATH=LO:HI",
                     help="the traced scalar field and its bracket, e.g. push.amplitude=10:400")
-    bo.add_argument("--across", action="append", type=_parse_axis, default=[],
+    bo.add_argument("--across", action="append", type=_parse_axis, default=None,
                     metavar="PATH=VALUES", help="the grid of other conditions, e.g. "
                     "push.frequency=0.2,1,5,10 (repeat for a grid; default: the scenario "
                     "alone)")
-    bo.add_argument("--scenario-file", default=None, metavar="FILE",
-                    help="start from this scenario (JSON of Scenario.to_dict) instead of "
-                         "--scenario")
-    bo.add_argument("--scenario", default=None, choices=PAPER_SCENARIOS,
-                    help="paper scenario to start from (default: the one --gains was tuned "
-                         "on, else task_space_external)")
-    bo.add_argument("--gains", default=None, metavar="FILE",
-                    help="set these gains first: a tune tuned.json (or {path: value} JSON)")
+    _scenario_options(bo, "boundary")
     bo.add_argument("--tol", type=_positive_float, default=None,
                     help="bracket width at which a point is done (default: (HI - LO) / 1000)")
-    bo.add_argument("--steps", type=_positive_int, default=None,
-                    help="control steps (default: one period of the trajectory)")
-    bo.add_argument("--substeps", type=_positive_int, default=1,
-                    help="physics steps per control step")
+    _timing_options(bo)
     bo.add_argument("--engine", default="reference", choices=["fast", "reference"],
                     help="engine of the batched margin and its derivative (the reference's "
                          "forward mode compiles in ~7 s; the fast one's in ~1 min)")

@@ -21,7 +21,7 @@ from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
-           "log_gains", "with_gains",
+           "log_gains", "with_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
            "EFFORT_WEIGHT", "FAILURE_PENALTY"]
@@ -320,6 +320,17 @@ def _outputs(summary: Summary):
     return jnp.stack([jnp.mean(summary.rms_pose_error_m), jnp.sum(summary.effort)])
 
 
+def positive_gains(base: Scenario, paths, who: str) -> list:
+    """``paths`` less those of empty gains, each checked > 0 (derivatives are taken in log
+    space); a ``ValueError`` names the gain, prefixed by ``who``."""
+    paths = [p for p in paths if np.size(get_path(base, p)) > 0]
+    for p in paths:
+        if np.any(np.asarray(get_path(base, p)) <= 0):
+            raise ValueError(f"{who}: {p} must be > 0 (derivatives are in log space), got "
+                             f"{np.asarray(get_path(base, p))}")
+    return paths
+
+
 def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) -> list[dict]:
     """Sensitivity of the tracking error and the effort to every gain at ``base``.
 
@@ -333,11 +344,7 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
     ``d_effort`` and, with finite differences, ``fd_error``, ``fd_effort``.
     """
     validate(base)
-    paths = [p for p in paths if np.size(get_path(base, p)) > 0]
-    for p in paths:
-        if np.any(np.asarray(get_path(base, p)) <= 0):
-            raise ValueError(f"sensitivity: {p} must be > 0 (derivatives are in log space), got "
-                             f"{np.asarray(get_path(base, p))}")
+    paths = positive_gains(base, paths, "sensitivity")
     dtype = jnp.result_type(base.q0)
     theta = log_gains(base, paths)
 

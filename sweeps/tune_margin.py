@@ -114,7 +114,10 @@ def main(argv=None):
             k: {"pose_error_mm": float(1e3 * np.mean(s.rms_pose_error_m)),
                 "effort": float(np.sum(s.effort))}
             for k, s in ((k, jb.evaluate(scenario[k], engine="reference")) for k in few)})
-    doc = {"train": trained, "sets": sets, "best_of": best_labels, **stages}
+    recorded = {name: {m: [r["heldout"][name] for r in main["runs"] if r["method"] == m]
+                       for m in best_of} for name in main["runs"][0]["heldout"]}
+    doc = {"train": trained, "sets": sets, "best_of": best_labels, **stages,
+           "tune_robust_heldout": recorded}
     (out / "tune_margin.json").write_text(json.dumps(doc, indent=1, default=float))
     md = _report(doc, a.quick)
     (out / "tune_margin.md").write_text(md)
@@ -170,6 +173,12 @@ def _report(doc: dict, quick: bool) -> str:
                              f"{row['mean_error_mm'] or float('nan'):.2f} | "
                              f"{row['worst_error_mm'] or float('nan'):.2f} | "
                              f"{row['mean_effort'] or float('nan'):.4g} |")
+            for method, rows in sorted(doc["tune_robust_heldout"].get(name, {}).items()):
+                cells = [np.array([r[c] for r in rows], float) for c in
+                         ("success_rate", "mean_error_mm", "worst_error_mm", "mean_effort")]
+                lines.append(f"| tune_robust {method}, {len(rows)} runs (docs/tuning/main.json)"
+                             " | " + " | ".join(f"{c.mean():.3g} ± {c.std(ddof=1):.2g}"
+                                                for c in cells) + " |")
             lines.append("")
     return "\n".join(lines) + "\n"
 

@@ -69,6 +69,7 @@ def test_bracket_without_a_crossing_is_reported(base):
     r = jb.boundary(base, ALONG, ACROSS, bracket=(1.0, 20.0), tol=1.0)
     assert list(r.status) == ["above", "above"] and np.all(np.isnan(r.critical))
     np.testing.assert_array_equal(r.holds, [20.0, 20.0])
+    assert np.all(r.margin > 0)  # the margin at the top of the bracket, where it holds
     r = jb.boundary(base, ALONG, {"vibration.frequency": [50.0]}, bracket=(45.0, 60.0))
     assert list(r.status) == ["below"] and r.fails[0] == 45.0
 
