@@ -331,7 +331,9 @@ def sensitivity(result: Boundary, base: Scenario, paths=None, *,
     entry and the along direction, batched). Points whose status is not ``found`` get nan.
 
     Returns ``{'rows': [{'path', 'index', 'value', 'd_critical': (N,) list}], 'd_margin_d_along':
-    (N,) list}``, in the unit of ``along`` per unit of log gain.
+    (N,) list, 'd_critical_flat': (K, N) list}``, in the unit of ``along`` per unit of log gain;
+    ``d_critical_flat`` is ordered as ``ravel_pytree(tuning.log_gains(base, paths))`` (for an
+    optimiser working on the flat log-gains).
     """
     if paths is None:  # every gain of the laws in use (a law switched off has zero gains)
         paths = [p for p in GAINS if np.all(np.asarray(get_path(base, p)) > 0)]
@@ -369,7 +371,8 @@ def sensitivity(result: Boundary, base: Scenario, paths=None, *,
         for index in np.ndindex(values.shape):
             rows.append({"path": p, "index": list(index), "value": float(values[index]),
                          "d_critical": d_critical[where[index]].tolist()})
-    return {"rows": rows, "d_margin_d_along": d_along.tolist()}
+    return {"rows": rows, "d_margin_d_along": d_along.tolist(),
+            "d_critical_flat": d_critical.tolist()}
 
 
 def sensitivity_table(result: Boundary, sens: dict, top: int | None = None) -> str:

@@ -146,7 +146,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
             break
         sens = sensitivity(res, sc, paths)
         rollouts += (u0.size + 1) * len(c) + u0.size
-        d_c = np.array(_flat_rows(sens, unravel, u0.size))  # (k, N), in flat order
+        d_c = np.array(sens["d_critical_flat"])  # (k, N), in the order of u
         grad = d_c @ (weights / c0) - effort_weight * de / e0
         updates, state = opt.update(jnp.asarray(-grad), state)  # ascent
         u_now = np.clip(np.asarray(optax.apply_updates(jnp.asarray(u_now), updates)),
@@ -162,15 +162,4 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
         critical=np.array([h["critical"] for h in history]),
         effort=np.array([h["effort"] for h in history]), best_at=best_at, rollouts=rollouts,
         seconds=time.perf_counter() - t0, boundaries=(traces[0], traces[best_at]))
-
-
-def _flat_rows(sens: dict, unravel, size: int) -> list:
-    """The rows of :func:`sensitivity` (one per gain entry, in ``paths`` order) re-ordered as
-    the flat log-gain vector (``ravel_pytree``'s order)."""
-    position = unravel(jnp.arange(size, dtype=float))
-    out = [None] * size
-    for row in sens["rows"]:
-        where = np.asarray(position[row["path"]]).astype(int)
-        out[int(where[tuple(row["index"])])] = row["d_critical"]
-    return out
 
