@@ -10,8 +10,16 @@ from .adaptation import AdaptiveLaw, AdaptiveState, Law
 from .boundaries import Boundary, boundary
 from .boundaries import sensitivity as boundary_sensitivity
 from .control import Controller
-from .disturbance import ArmDisturbance, ObjectDisturbance, Push, Vibration
+from .disturbance import (
+    ArmDisturbance,
+    ObjectDisturbance,
+    Push,
+    RandomPush,
+    RandomVibration,
+    Vibration,
+)
 from .failure import Limits
+from .hardware import Actuators, Sensors
 from .metrics import Summary, summarise
 from .payload import Ball
 from .puma560 import QN, QR, QS, QZ, puma560
@@ -39,6 +47,10 @@ from .tuning import RobustObjective, tune, tune_robust
 __version__ = "0.1.0"
 
 __all__ = [
+    "Actuators",
+    "Sensors",
+    "RandomPush",
+    "RandomVibration",
     "AdaptiveLaw",
     "AdaptiveState",
     "Boundary",

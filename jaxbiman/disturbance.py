@@ -1,5 +1,7 @@
 """Disturbances: the rectified internal vibration, eqs. (24)-(25), and the external push at the
-proximal joints, eqs. (29)-(31).
+proximal joints, eqs. (29)-(31), and their random counterparts (:class:`RandomVibration`,
+:class:`RandomPush`: one fixed realisation per integer ``seed`` leaf, so a seed axis of a sweep
+is a Monte-Carlo study and gradients are those of fixed realisations).
 
 Each is an object with the one method the engine calls (:class:`ObjectDisturbance`,
 :class:`ArmDisturbance`); the paper's are :class:`Vibration` and :class:`Push`. The methods are
@@ -19,7 +21,8 @@ import jax.numpy as jnp
 from .algebra import maximum, minimum, mtv
 from .fields import choice, param
 
-__all__ = ["ObjectDisturbance", "ArmDisturbance", "Vibration", "Push", "POINTS",
+__all__ = ["ObjectDisturbance", "ArmDisturbance", "Vibration", "Push", "RandomVibration",
+           "RandomPush", "POINTS",
            "internal_forces", "external_wrench", "external_torque"]
 
 #: where the push acts: eq. (30) as written, or the elbow (the end of link 2) as the text says.
@@ -94,8 +97,104 @@ class Push:
 
     def torque(self, t, jacobian: Callable):
         """Gamma J^T F_ext (n,) N m, eq. (30), J at the end effector or the elbow."""
-        J = jacobian(2 if self.point == "elbow" else None)
-        return self.joint_mask * mtv(J, self.wrench(t))
+        return _reduced_torque(self, self.wrench(t), jacobian)
+
+
+def _reduced_torque(push, wrench, jacobian: Callable):
+    """Gamma J^T F (n,) N m, eqs. (30)-(31), with J at ``push.point``."""
+    J = jacobian(2 if push.point == "elbow" else None)
+    return push.joint_mask * mtv(J, wrench)
+
+
+def _key(seed):
+    return jax.random.key(jnp.asarray(seed).astype(jnp.uint32))
+
+
+def _seed_field():
+    return param(unit="", low=0, high=2**31 - 1, factory=lambda: jnp.asarray(0, jnp.int32))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class RandomVibration:
+    """Band-limited random internal vibration, rectified as eq. (25).
+
+    y(t) = A_rms sqrt(2 / K) sum_k sin(2 pi f_k t + phi_k): K components, f_k drawn uniformly
+    in the k-th of K equal sub-bands of [f_low, f_high], phases phi_k uniform in [0, 2 pi).
+    This is the spectral representation of Gaussian noise with a flat spectrum on the band
+    (Shinozuka and Deodatis, Appl. Mech. Rev. 44(4), 1991): the RMS of y is A_rms, and y tends
+    to a Gaussian process as K grows. The left hand gets the negative half, the right hand the
+    positive half, as eq. (25).
+
+    Attributes:
+        rms: () A_rms, N; 0 switches it off.
+        f_low, f_high: () band edges, Hz (f_low <= f_high).
+        seed: () int, the realisation.
+        components: static K.
+    """
+
+    rms: jax.Array = param(10.0, unit="N", low=0.0)
+    f_low: jax.Array = param(20.0, unit="Hz", low=0.0)
+    f_high: jax.Array = param(100.0, unit="Hz", low=0.0)
+    seed: jax.Array = _seed_field()
+    components: int = dataclasses.field(default=32, metadata=dict(static=True))
+
+    def signal(self, t):
+        """y(t), N, at time t s (scalar)."""
+        K = self.components
+        jitter, phase = jax.random.uniform(_key(self.seed), (2, K), dtype=jnp.result_type(t))
+        f = self.f_low + (self.f_high - self.f_low) * (jnp.arange(K) + jitter) / K
+        return self.rms * jnp.sqrt(2.0 / K) * jnp.sum(jnp.sin(2 * jnp.pi * (f * t + phase)))
+
+    def forces(self, t, axis):
+        """Rectified forces on the (left, right) hands, each (3,) N, at time t s (eq. (25))."""
+        y = self.signal(t)
+        return minimum(y, 0.0) * axis, maximum(y, 0.0) * axis
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class RandomPush:
+    """A push of random amplitude and onset: F(t) = A sin(2 pi f (t - t0)) [t >= t0] times the
+    wrench pattern, through the Jacobian and Gamma as eqs. (29)-(31). A is drawn uniformly in
+    [amplitude_low, amplitude_high] and t0 in [onset_low, onset_high], once per seed; the
+    force starts at zero, so it is continuous in t0.
+
+    Attributes:
+        amplitude_low, amplitude_high: () N.
+        onset_low, onset_high: () s.
+        frequency: () f, Hz.
+        direction, joint_mask, point: as :class:`Push`.
+        seed: () int, the realisation.
+    """
+
+    amplitude_low: jax.Array = param(0.0, unit="N", low=0.0)
+    amplitude_high: jax.Array = param(100.0, unit="N", low=0.0)
+    onset_low: jax.Array = param(0.0, unit="s", low=0.0)
+    onset_high: jax.Array = param(2.0, unit="s", low=0.0)
+    frequency: jax.Array = param(1.0, unit="Hz", low=0.0)
+    direction: jax.Array = param(unit="", low=-1e3, high=1e3, shape=(6,),
+                                 factory=lambda: jnp.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]))
+    joint_mask: jax.Array = param(unit="per joint", low=0.0, high=1.0, shape=("n",),
+                                  factory=lambda: jnp.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    seed: jax.Array = _seed_field()
+    point: str = choice("end_effector", POINTS)
+
+    def draw(self, dtype=float):
+        """The realisation ``(A N, t0 s)`` of this seed."""
+        u = jax.random.uniform(_key(self.seed), (2,), dtype=dtype)
+        return (self.amplitude_low + (self.amplitude_high - self.amplitude_low) * u[0],
+                self.onset_low + (self.onset_high - self.onset_low) * u[1])
+
+    def wrench(self, t):
+        """F (6,) [N; N m] in the world frame at time t s."""
+        amplitude, onset = self.draw(jnp.result_type(t))
+        on = jnp.maximum(t - onset, 0.0)
+        return amplitude * jnp.sin(2 * jnp.pi * self.frequency * on) * self.direction
+
+    def torque(self, t, jacobian: Callable):
+        """Gamma J^T F (n,) N m, eq. (30) with this push's F."""
+        return _reduced_torque(self, self.wrench(t), jacobian)
 
 
 def internal_forces(vib: ObjectDisturbance, t, axis):

@@ -25,11 +25,12 @@ __all__ = ["param", "part", "choice", "check", "unit", "scalar_paths", "require"
 
 
 def param(default=dataclasses.MISSING, *, unit: str, low=None, high=None, low_open=False,
-          high_open=False, shape=(), factory=None):
+          high_open=False, shape=(), factory=None, infinite=False):
     """A numeric leaf with its unit, allowed range [low, high] (open ends with ``low_open`` /
-    ``high_open``; None: unbounded) and shape (ints or size names)."""
+    ``high_open``; None: unbounded) and shape (ints or size names); ``infinite=True`` also
+    allows +inf (a limit that is off)."""
     meta = dict(unit=unit, low=low, high=high, low_open=low_open, high_open=high_open,
-                shape=tuple(shape))
+                shape=tuple(shape), infinite=infinite)
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -55,7 +56,7 @@ def _allowed(m) -> str:
     lo = "-inf" if m["low"] is None else f"{m['low']:g}"
     hi = "inf" if m["high"] is None else f"{m['high']:g}"
     left = "(" if m["low"] is None or m["low_open"] else "["
-    right = ")" if m["high"] is None or m["high_open"] else "]"
+    right = ")" if (m["high"] is None and not m.get("infinite")) or m["high_open"] else "]"
     return f"{left}{lo}, {hi}{right} {m['unit']}".rstrip()
 
 
@@ -90,6 +91,8 @@ def _check_field(name: str, value, m, sizes, batched: bool) -> None:
             good &= (v < m["high"]) if m["high_open"] else (v <= m["high"])
         return good
 
+    if m.get("infinite") and not traced(value):
+        value = np.where(np.isposinf(np.asarray(value, float)), np.finfo(float).max, value)
     require(name, value, ok, _allowed(m))
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -118,6 +119,53 @@ class SweepResult(Mapping):
         if dim == "joint":
             return np.arange(1, self.data["peak_joint_stiffness_diag"].shape[-1] + 1)
         raise KeyError(f"no dimension {dim!r}; dims {self.dims}")
+
+    # ---- statistics over one dimension (a seed: a Monte-Carlo study)
+
+    def _along(self, name: str, over: str) -> np.ndarray:
+        """Metric ``name`` on the grid with dimension ``over`` moved last."""
+        if not self.product or over not in self.axes:
+            raise KeyError(f"{over!r} is not an axis of this grid sweep; axes {list(self.axes)}")
+        values = np.asarray(self.grid(name), dtype=float)
+        return np.moveaxis(values, list(self.axes).index(over), -1)
+
+    def reduced_axes(self, over: str) -> dict:
+        """The grid's axes without ``over``: the dimensions of the statistics below."""
+        self._along("completed", over)  # checks the axis
+        return {k: v for k, v in self.axes.items() if k != over}
+
+    def success_probability(self, over: str) -> np.ndarray:
+        """Fraction of the runs along ``over`` (e.g. ``'sensors.seed'``) that completed, on the
+        remaining grid (:meth:`reduced_axes`)."""
+        return self._along("completed", over).mean(axis=-1)
+
+    def mean(self, name: str, over: str, *, completed_only: bool = True) -> np.ndarray:
+        """Mean of metric ``name`` along ``over``: the remaining grid + the metric's own dims.
+        With ``completed_only`` (default) over the runs that completed (nan where none did)."""
+        return self._reduce(np.nanmean, name, over, completed_only)
+
+    def std(self, name: str, over: str, *, completed_only: bool = True) -> np.ndarray:
+        """Sample standard deviation (ddof 1) of ``name`` along ``over`` (as :meth:`mean`)."""
+        return self._reduce(lambda v, axis: np.nanstd(v, axis=axis, ddof=1), name, over,
+                            completed_only)
+
+    def quantile(self, name: str, q, over: str, *, completed_only: bool = True) -> np.ndarray:
+        """Quantile(s) ``q`` in [0, 1] of ``name`` along ``over`` (as :meth:`mean`); several q
+        give a leading axis of them."""
+        return self._reduce(lambda v, axis: np.nanquantile(v, q, axis=axis), name, over,
+                            completed_only)
+
+    def _reduce(self, fn, name, over, completed_only):
+        values = self._along(name, over)
+        if completed_only:
+            done = self._along("completed", over) > 0.5
+            done = done.reshape(done.shape[:-1] + (1,) * (values.ndim - done.ndim) +
+                                done.shape[-1:])
+            values = np.where(done, values, np.nan)
+        values = np.moveaxis(values, -1, 0)  # the reduced axis first, for any metric shape
+        with warnings.catch_warnings():  # all-nan slices (nothing completed) give nan
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return fn(values, axis=0)
 
     def sel(self, selection: dict | None = None, **by_name) -> SweepResult:
         """The sub-grid at the given axis values (``sel({'vibration.amplitude': 10.0})`` or

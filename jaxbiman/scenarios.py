@@ -25,6 +25,7 @@ from .disturbance import Push, Vibration
 from .failure import Limits
 from .fields import param, require, traced
 from .fields import part as _part
+from .hardware import Actuators, Sensors
 from .payload import Ball
 from .puma560 import QN, puma560
 from .robot import Arm
@@ -66,6 +67,10 @@ class Scenario:
         push: external push, eqs. (29)-(31); any :class:`~jaxbiman.disturbance.ArmDisturbance`.
         controller: gains of eqs. (14)-(35).
         limits: instability bounds.
+        sensors: joint sensors (:class:`~jaxbiman.hardware.Sensors`: quantisation, noise,
+            velocity filter); None: the controller reads the true state (the paper).
+        actuators: loop delay and actuators (:class:`~jaxbiman.hardware.Actuators`: lag,
+            rate and torque limits); None: torques applied at once, unlimited (the paper).
         control_dt: () control period, s (zero-order hold between control steps).
         n_steps: static number of control steps of the rollout.
         substeps: static physics steps per control period.
@@ -83,6 +88,9 @@ class Scenario:
     push: Push = _part(Push)
     controller: Controller = _part(Controller)
     limits: Limits = _part(Limits)
+    sensors: Sensors | None = dataclasses.field(default=None, metadata=dict(optional=Sensors))
+    actuators: Actuators | None = dataclasses.field(default=None,
+                                                    metadata=dict(optional=Actuators))
     control_dt: jax.Array = param(1e-3, unit="s", low=0.0, high=0.05, low_open=True)
     n_steps: int = dataclasses.field(default=4800, metadata=dict(static=True))
     substeps: int = dataclasses.field(default=1, metadata=dict(static=True))
@@ -220,6 +228,11 @@ def _check_replacement(sc, path: str, value) -> None:
     field = next(f for f in dataclasses.fields(parent) if f.name == last)
     if field.metadata.get("static"):
         return  # choices and sizes: validate() checks them
+    if "optional" in field.metadata:  # an optional part: None or one of its class
+        if value is not None and not isinstance(value, field.metadata["optional"]):
+            raise ValueError(f"{name} must be None or a {field.metadata['optional'].__name__}, "
+                             f"got {type(value).__name__} {value!r:.60}")
+        return
     if dataclasses.is_dataclass(old):
         # a law or a disturbance may be replaced by any model with the methods the step calls
         protocol = [m for m in _PROTOCOL_METHODS if callable(getattr(old, m, None))]
@@ -254,12 +267,25 @@ def _no_field(tree, part: str, path: str) -> AttributeError:
     return AttributeError(f"no field {part!r} in {type(tree).__name__} (path {path!r}){hint}")
 
 
+def _child(tree, name: str):
+    """Field ``name`` of ``tree``; an absent optional part (None) reads as its default
+    instance, whose every value is the ideal one (e.g. ``actuators.delay`` is 0)."""
+    value = getattr(tree, name)
+    if value is None and dataclasses.is_dataclass(tree):
+        field = next((f for f in dataclasses.fields(tree) if f.name == name), None)
+        if field is not None and "optional" in field.metadata:
+            return field.metadata["optional"]()
+    return value
+
+
 def get_path(tree, path: str):
-    """Value of the nested field ``path`` ('a.b.c') of a dataclass pytree."""
-    for part in path.split("."):
+    """Value of the nested field ``path`` ('a.b.c') of a dataclass pytree (through an absent
+    optional part, its default)."""
+    parts = path.split(".")
+    for i, part in enumerate(parts):
         if not hasattr(tree, part):
             raise _no_field(tree, part, path)
-        tree = getattr(tree, part)
+        tree = _child(tree, part) if i < len(parts) - 1 else getattr(tree, part)
     return tree
 
 
@@ -269,9 +295,11 @@ def set_path(tree, path: str, value, _full: str | None = None):
     head, _, rest = path.partition(".")
     if not dataclasses.is_dataclass(tree) or head not in {f.name for f in dataclasses.fields(tree)}:
         raise _no_field(tree, head, full)
-    if rest:
-        value = set_path(getattr(tree, head), rest, value, full)
-    elif isinstance(value, numbers.Integral) and not isinstance(value, bool) and head in _STATIC:
+    if rest:  # into an absent optional part: its default with this one field set
+        value = set_path(_child(tree, head), rest, value, full)
+    elif isinstance(value, numbers.Integral) and not isinstance(value, bool) and (
+            head in _STATIC or next(f for f in dataclasses.fields(tree)
+                                    if f.name == head).metadata.get("static")):
         value = int(value)  # static sizes stay Python ints (n_steps, substeps)
     elif type(value) is int:
         pass  # e.g. vmap in_axes trees built with set_path (see sweep.batched_scenario)
@@ -360,19 +388,44 @@ def _validate_arm(arm: Arm):
 
 
 def _validate_resolution(sc: Scenario, name: str, dist) -> None:
-    """A disturbance with a ``frequency`` must be resolved by the physics step."""
-    if not hasattr(dist, "frequency") or traced(sc.control_dt, dist.frequency):
+    """A disturbance with a ``frequency`` (or a band up to ``f_high``) must be resolved by the
+    physics step; a random one's ranges must be ordered (low <= high)."""
+    for low, high in (("f_low", "f_high"), ("amplitude_low", "amplitude_high"),
+                      ("onset_low", "onset_high")):
+        if hasattr(dist, low) and not traced(getattr(dist, low), getattr(dist, high)) and np.any(
+                _values(getattr(dist, low)) > _values(getattr(dist, high))):
+            raise ValueError(f"Scenario.{name}.{low} = {np.max(_values(getattr(dist, low))):g} "
+                             f"is out of range: allowed [0, {name}.{high}] (low <= high)")
+    key = "frequency" if hasattr(dist, "frequency") else "f_high"
+    if not hasattr(dist, key) or traced(sc.control_dt, getattr(dist, key)):
         return
     h = _values(sc.control_dt) / sc.substeps
     fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
-    f = _values(dist.frequency)
+    f = _values(getattr(dist, key))
     if np.any(f > fmax):
         need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
         raise ValueError(
-            f"Scenario.{name}.frequency = {np.max(f):g} Hz cannot be resolved by the physics "
+            f"Scenario.{name}.{key} = {np.max(f):g} Hz cannot be resolved by the physics "
             f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
             f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
         )
+
+
+def _validate_delay(sc: Scenario) -> None:
+    """The delay must fit the actuators' torque history."""
+    buffer = sc.actuators.buffer
+    if isinstance(buffer, bool) or not isinstance(buffer, int) or buffer < 1:
+        raise ValueError(f"Scenario.actuators.buffer = {buffer!r} is out of range: allowed "
+                         f"int >= 1")
+    if traced(sc.actuators.delay, sc.control_dt):
+        return
+    most = (buffer - 1) * np.min(_values(sc.control_dt))
+    delay = np.max(_values(sc.actuators.delay))
+    if delay > most * (1 + 1e-12):
+        need = int(np.ceil(delay / np.min(_values(sc.control_dt)) - 1e-9)) + 1
+        raise ValueError(f"Scenario.actuators.delay = {delay:g} s is out of range: allowed "
+                         f"[0, {most:g}] s ((buffer - 1) control periods); use "
+                         f"actuators=Actuators(buffer={need}) or more")
 
 
 def scalar_fields(sc: Scenario | None = None) -> tuple[str, ...]:
@@ -416,6 +469,8 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
             f"Scenario.hand_distance = {np.ravel(p)[i]:g} m is out of range: allowed (0, 2r) = "
             f"(0, {np.ravel(two_r)[i]:g}) m, or the ball is dropped at once"
         )
+    if sc.actuators is not None:
+        _validate_delay(sc)
     _validate_resolution(sc, "vibration", sc.vibration)
     _validate_resolution(sc, "push", sc.push)
     return sc

@@ -25,7 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import control, dynamics, failure, metrics, robot, trajectory
+from . import control, dynamics, failure, hardware, metrics, robot, trajectory
 from .algebra import diagonal
 from .failure import FAILURE_NAMES
 from .kernels import step as _kernel
@@ -56,6 +56,7 @@ class SimState(NamedTuple):
     ball: BallState
     control: control.ControllerState  # leaves with leading axis 2
     reference: jax.Array  # (2, n) joint reference q* predicted for this step, rad
+    hardware: hardware.HardwareState  # sensor and actuator memory (leading axis 2), or None
     alive: jax.Array  # () bool
     failure: jax.Array  # () int32, see FAILURE_NAMES
     failure_time: jax.Array  # () s, nan while alive
@@ -87,7 +88,10 @@ class Log(NamedTuple):
     joint_force: jax.Array  # (N, 2, n) adapted joint feedforward tau_sh, N m
     joint_stiffness_diag: jax.Array  # (N, 2, n) diag K_sh
     joint_damping_diag: jax.Array  # (N, 2, n) diag D_sh
-    tau: jax.Array  # (N, 2, n) control torque tau_u, N m
+    tau: jax.Array  # (N, 2, n) control torque tau_u (commanded), N m
+    tau_applied: jax.Array  # (N, 2, n) torque the actuators applied (= tau without them), N m
+    q_sensed: jax.Array  # (N, 2, n) q as the controller measured it (= q without sensors), rad
+    qd_sensed: jax.Array  # (N, 2, n) qd as the controller measured it, rad/s
     tau_basic: jax.Array  # (N, 2, n) eq. (14)
     tau_task: jax.Array  # (N, 2, n) eq. (22)
     tau_joint: jax.Array  # (N, 2, n) eq. (15)/(33)
@@ -130,6 +134,8 @@ def initial_state(sc: Scenario) -> SimState:
         ball=ball,
         control=ctrl0,
         reference=jnp.asarray(sc.q0, dtype),
+        hardware=jax.vmap(lambda q: hardware.init(sc.sensors, sc.actuators, q))(
+            jnp.asarray(sc.q0, dtype)),
         alive=jnp.array(True),
         failure=jnp.array(0, jnp.int32),
         failure_time=jnp.array(jnp.nan, dtype),
@@ -144,6 +150,28 @@ def _terms(sc: Scenario, q):
 # Stage names as in the fast kernels (jaxbiman.kernels.step); the maths of every model comes
 # from its module (control, adaptation, payload, disturbance, dynamics, failure, metrics),
 # which the fast engine runs too. Arms are the leading axis 2 here (jax.vmap over them).
+
+
+def measure(sc: Scenario, state: SimState, k):
+    """Stage 0: what the controllers measure, ``(q_m, qd_m, sensor memory)`` (2, n) each
+    (``hardware.sense``); the true state when the scenario has no sensors."""
+    if sc.sensors is None:
+        return state.q, state.qd, None
+    z = hardware.noise(sc.sensors, k, (2, 2, sc.arm.n), state.q.dtype)
+    memory, q_m, qd_m = jax.vmap(hardware.sense, in_axes=(None, 0, 0, 0, 0, 0, None, None))(
+        sc.sensors, state.hardware.sensors, state.q, state.qd, z[:, 0], z[:, 1],
+        sc.control_dt, k == 0)
+    return q_m, qd_m, memory
+
+
+def actuate(sc: Scenario, state: SimState, tau, k):
+    """Stage 3b: the torques (2, n) the actuators apply this period and their memory
+    (``hardware.actuate``); ``tau`` itself when the scenario has no actuators."""
+    if sc.actuators is None:
+        return tau, None
+    memory, applied = jax.vmap(hardware.actuate, in_axes=(None, 0, 0, None, None))(
+        sc.actuators, state.hardware.actuators, tau, sc.control_dt, k == 0)
+    return applied, memory
 
 
 class Reference(NamedTuple):
@@ -184,25 +212,25 @@ def sensing(sc: Scenario, su: _Setup, q, qd) -> Sensed:
                   _mv(terms.jacobian, qd))
 
 
-def task_errors(sc: Scenario, su: _Setup, state: SimState, ref: Reference, sensed: Sensed):
+def task_errors(sc: Scenario, su: _Setup, q, qd, ref: Reference, sensed: Sensed):
     """The hands' references of eq. (13) (planned or leader-follower) and the errors of both
-    arms, eqs. (16), (19)."""
+    arms, eqs. (16), (19), at the measured (q, qd) (2, n)."""
     x_ref, xd_ref, R_ref = control.hand_references(
         sc.controller, ref.x, ref.xd, ref.R, sensed.x, sensed.xd, sensed.R, su.x0,
         su.R0[0].T @ su.R0[1], jnp.matmul)
     x_ref, xd_ref, R_ref = jnp.stack(x_ref), jnp.stack(xd_ref), jnp.stack(R_ref)
     err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
-        sc.controller.kappa, state.q, state.qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R,
+        sc.controller.kappa, q, qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R,
         sensed.xd, x_ref, R_ref, xd_ref)
     return err, x_ref, xd_ref
 
 
-def controls(sc: Scenario, state: SimState, sensed: Sensed, err, ref: Reference):
-    """Both laws and the torques of both arms (``control.step``), with C qd* by polarisation;
-    also returns C qd for the physics."""
+def controls(sc: Scenario, state: SimState, qd, sensed: Sensed, err, ref: Reference):
+    """Both laws and the torques of both arms (``control.step``) at the measured qd (2, n),
+    with C qd* by polarisation; also returns C qd for the physics."""
     joint = ref.joint
     # h(w) = C(q, qd) w at w = qd + qd*, qd, qd*: C qd* by polarisation, C qd for the physics
-    speeds = jnp.stack([state.qd + joint.qd, state.qd, joint.qd], axis=1)  # (2, 3, n)
+    speeds = jnp.stack([qd + joint.qd, qd, joint.qd], axis=1)  # (2, 3, n)
     vp = jax.vmap(lambda tm, w: jax.vmap(tm.velocity_product)(w))(sensed.terms, speeds)
     coriolis_ref = 0.5 * (vp[:, 0] - vp[:, 1] - vp[:, 2])
     t = sensed.terms
@@ -236,16 +264,21 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
     return q_new, qd_new, dynamics.ball_euler(ball, ball_acc, h), f_hand
 
 
-def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed, coriolis):
+def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed | None,
+            coriolis):
     """``substeps`` physics steps under the held torques (the first reuses the controller's
-    kinematics); returns (q, qd, ball) after the period and the first substep's hand forces."""
+    kinematics unless ``sensed`` is None: the controller saw another state); returns (q, qd,
+    ball) after the period and the first substep's hand forces."""
     h = sc.control_dt / sc.substeps
 
     def sub(carry, j, terms=None, coriolis=None):
         *new, f_hand = _physics_step(sc, su, *carry, tau_u, t + j * h, h, terms, coriolis)
         return tuple(new), f_hand
 
-    carry, f_hand = sub((state.q, state.qd, state.ball), 0, sensed.terms, coriolis)
+    if sensed is None:
+        carry, f_hand = sub((state.q, state.qd, state.ball), 0)
+    else:
+        carry, f_hand = sub((state.q, state.qd, state.ball), 0, sensed.terms, coriolis)
     if sc.substeps > 1:
         steps = jnp.arange(1, sc.substeps, dtype=state.q.dtype)
         carry, _ = jax.lax.scan(sub, carry, steps)
@@ -255,22 +288,23 @@ def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed,
 def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t):
     """Drop and instability checks after the period (``failure.detect``), then freezing: after
     an instability the last state within the limits is kept. ``candidate`` is (q, qd, ball,
-    control) after the period; the new state's reference is set by the caller. Returns
-    ``(new_state, margin)``, the margin of the step's checks."""
-    q_new, qd_new, ball_new, _ = candidate
+    control, hardware) after the period; the new state's reference is set by the caller.
+    Returns ``(new_state, margin)``, the margin of the step's checks."""
+    q_new, qd_new, ball_new = candidate[:3]
     hands = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
     v = failure.detect(sc.limits, sc.ball.radius, state.alive, (q_new, qd_new, ball_new),
                        qd_new, hands, err.e_x)
-    old = (state.q, state.qd, state.ball, state.control)
-    kept = jax.tree_util.tree_map(lambda a, b: jnp.where(v.accept, a, b), candidate, old)
-    return SimState(*kept, reference=state.reference, alive=v.alive,
+    old = (state.q, state.qd, state.ball, state.control, state.hardware)
+    q, qd, ball, ctrl, hw = jax.tree_util.tree_map(lambda a, b: jnp.where(v.accept, a, b),
+                                                   candidate, old)
+    return SimState(q, qd, ball, ctrl, reference=state.reference, hardware=hw, alive=v.alive,
                     failure=jnp.where(v.failed_now, v.code, state.failure),
                     failure_time=jnp.where(v.failed_now, t + sc.control_dt,
                                            state.failure_time)), v.margin
 
 
 def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t, margin) -> Log:
+            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m) -> Log:
     """The :class:`Log` row of the step (the state at t, what the controller did)."""
     task = jax.vmap(sc.controller.task.terms, axis_size=2)(ctrl_new.task)
     joint = jax.vmap(sc.controller.joint.terms, axis_size=2)(ctrl_new.joint)
@@ -281,7 +315,8 @@ def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, 
         stiffness_diag=diagonal(task.stiffness), damping_diag=diagonal(task.damping),
         joint_force=joint.force, joint_stiffness_diag=diagonal(joint.stiffness),
         joint_damping_diag=diagonal(joint.damping), tau=torques.total,
-        tau_basic=torques.basic, tau_task=torques.task, tau_joint=torques.joint,
+        tau_applied=applied, q_sensed=q_m, qd_sensed=qd_m, tau_basic=torques.basic,
+        tau_task=torques.task, tau_joint=torques.joint,
         hand_force=f_hand, hand_distance=jnp.linalg.norm(sensed.x[1] - sensed.x[0]),
         ball_position=state.ball.position, alive=state.alive, failure=new.failure,
         margin=margin)
@@ -294,16 +329,20 @@ def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
     (:func:`jaxbiman.kernels.step.control_step`) equal; ``su`` is the rollout's setup.
     Returns ``(new_state, row)`` with ``row`` a :class:`Log` row."""
     t = k * sc.control_dt
+    q_m, qd_m, sensor_memory = measure(sc, state, k)
     ref = references(sc, su, state.reference, t)
-    sensed = sensing(sc, su, state.q, state.qd)
-    err, x_ref, xd_ref = task_errors(sc, su, state, ref, sensed)
-    ctrl_new, torques, coriolis = controls(sc, state, sensed, err, ref)
-    q_new, qd_new, ball_new, f_hand = physics(sc, su, state, torques.total, t, sensed,
-                                              coriolis)
-    new, margin = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new), err, t)
+    sensed = sensing(sc, su, q_m, qd_m)
+    err, x_ref, xd_ref = task_errors(sc, su, q_m, qd_m, ref, sensed)
+    ctrl_new, torques, coriolis = controls(sc, state, qd_m, sensed, err, ref)
+    applied, actuator_memory = actuate(sc, state, torques.total, k)
+    q_new, qd_new, ball_new, f_hand = physics(sc, su, state, applied, t,
+                                              sensed if sc.sensors is None else None, coriolis)
+    memory = hardware.HardwareState(sensor_memory, actuator_memory)
+    new, margin = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new, memory),
+                                err, t)
     new = new._replace(reference=ref.q_next)
     return new, log_row(sc, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques,
-                        f_hand, t, margin)
+                        f_hand, t, margin, applied, q_m, qd_m)
 
 
 def _scan_inputs(sc: Scenario):

@@ -123,6 +123,12 @@ def batched_scenario(base: Scenario, conditions: dict):
         # the scenario's dtype (a float32 scenario gets float32 axes, or the scan's carry
         # would mix precisions)
         dtype = leaf.dtype if np.issubdtype(leaf.dtype, np.floating) else np.float64
+        if np.issubdtype(leaf.dtype, np.integer):  # a seed: integers stay integers
+            raw = np.asarray(values, dtype=float)
+            if not np.all(np.isfinite(raw) & (raw == np.round(raw))):
+                raise ValueError(f"sweep axis {path!r} holds integers (a seed), got "
+                                 f"{raw[raw != np.round(raw)][:1].tolist()}")
+            dtype = leaf.dtype
         values = np.asarray(values, dtype=dtype)
         if values.shape[1:] != leaf.shape:
             if values.ndim == 1 and leaf.ndim >= 1:  # a scalar axis scales a whole vector leaf

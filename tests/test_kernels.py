@@ -245,11 +245,37 @@ IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".limits.max_joint_speed",
                ".limits.max_position_error"}
 
 
-def test_every_scenario_leaf_moves_both_engines_the_same_way():
+
+
+def _paper_base():
+    return jb.paper_scenario("hybrid_external", n_steps=LEAF_STEPS)
+
+
+def _hardware_base():
+    """Every hardware model on, set so that each of its leaves acts within 40 steps: the
+    velocity by filtered differences, a smooth saturation (a finite limit always acts), a
+    rate limit that binds, and random disturbances that start at once."""
+    base = _paper_base()
+    return base.replace(
+        sensors=jb.Sensors(counts_per_rev=4096.0, noise_q=1e-4, noise_qd=1e-3,
+                           velocity_cutoff=200.0, seed=3, velocity="difference"),
+        actuators=jb.Actuators(delay=0.0015, lag=jnp.full(6, 0.002),
+                               rate_limit=jnp.full(6, 200.0), torque_limit=jnp.full(6, 60.0),
+                               saturation="smooth"),
+        vibration=jb.RandomVibration(rms=8.0, f_low=30.0, f_high=90.0, seed=5),
+        push=jb.RandomPush(amplitude_low=20.0, amplitude_high=80.0, onset_low=0.0,
+                           onset_high=0.01, seed=7))
+
+
+#: the hardware base has no further idle leaf: its new leaves all move the log.
+@pytest.mark.parametrize("make_base", [_paper_base, _hardware_base], ids=["paper", "hardware"])
+def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     """Perturb every numeric leaf of a Scenario, found by walking the tree (so a new field is
     covered without editing this test), one leaf per batch element: both engines must give
-    the same log for each. A leaf that one engine ignored would move only the other's."""
-    base = jb.paper_scenario("hybrid_external", n_steps=LEAF_STEPS)
+    the same log for each. A leaf that one engine ignored would move only the other's. The
+    second base switches every hardware model on (jaxbiman.hardware and the random
+    disturbances), so their leaves are covered too."""
+    base = make_base()
     paths, leaves = zip(*jax.tree_util.tree_flatten_with_path(base)[0], strict=True)
     treedef = jax.tree_util.tree_structure(base)
     numeric = [i for i, x in enumerate(leaves) if jnp.issubdtype(jnp.result_type(x),

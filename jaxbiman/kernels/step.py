@@ -12,8 +12,8 @@ O(n) arm recursions of :mod:`.arm` (an independent algorithm, tested equal to
 :mod:`jaxbiman.robot`), the Cholesky solves and where the fusion cuts go (:mod:`.xla`).
 
 Stages (arms on the outer index, 0 = left, 1 = right), named as in the reference:
-:func:`references`, :func:`sensing`, :func:`task_errors`, :func:`controls`, :func:`physics`,
-:func:`check_failure`, :func:`log_row`.
+:func:`measure`, :func:`references`, :func:`sensing`, :func:`task_errors`, :func:`controls`,
+:func:`actuate`, :func:`physics`, :func:`check_failure`, :func:`log_row`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import control, dynamics, failure, trajectory
+from .. import control, dynamics, failure, hardware, trajectory
 from ..algebra import Vec, concat, diagonal, merge, mtv, mv, norm, split, vec, where
 from ..payload import BallState
 from . import arm as K
@@ -31,8 +31,8 @@ from .tuples import cho_solve, cholesky, dot, identity, rot
 from .xla import advance, cut, token
 
 __all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
-           "task_errors", "controls", "physics", "check_failure", "log_row", "control_step",
-           "split_tree", "merge_tree"]
+           "task_errors", "controls", "actuate", "physics", "measure", "check_failure", "log_row",
+           "control_step", "split_tree", "merge_tree"]
 
 ARMS = (0, 1)
 
@@ -60,6 +60,8 @@ class Prepared(NamedTuple):
     push: object  # ArmDisturbance
     limits: object  # failure.Limits
     trajectory: object  # MinimumJerk
+    sensors: object  # hardware.Sensors or None
+    actuators: object  # hardware.Actuators or None
     substeps: int
 
 
@@ -67,15 +69,17 @@ def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
     """Vec-layout constants of scenario ``sc`` and the engine's setup arrays (bases (2, 3),
     p0 (2, 3), x0 (2, 3), R0 (2, 3, 3), axis (3,))."""
     dtype = jnp.result_type(sc.q0)
+    # floating leaves take the scenario's dtype; integers (a seed) stay integers
     lay = lambda tree: split_tree(jax.tree_util.tree_map(
-        lambda x: jnp.asarray(x).astype(dtype), tree))
+        lambda x: jnp.asarray(x).astype(dtype) if jnp.issubdtype(jnp.result_type(x),
+                                                                  jnp.floating) else x, tree))
     return Prepared(
         arm=K.constants(sc.arm, dtype), bases=split(bases), p0=split(p0), x0=split(x0),
         R0=tuple(_cols(R0[i]) for i in ARMS), R_rel=_cols(jnp.asarray(R0[0]).T @ R0[1]),
         axis=split(axis), dt=jnp.asarray(sc.control_dt).astype(dtype),
         controller=lay(sc.controller), ball=lay(sc.ball), vibration=lay(sc.vibration),
         push=lay(sc.push), limits=lay(sc.limits), trajectory=lay(sc.trajectory),
-        substeps=sc.substeps)
+        sensors=lay(sc.sensors), actuators=lay(sc.actuators), substeps=sc.substeps)
 
 
 class State(NamedTuple):
@@ -85,6 +89,7 @@ class State(NamedTuple):
     qd: Vec
     ball: BallState
     control: tuple  # per arm ControllerState
+    hardware: tuple  # per arm hardware.HardwareState
     reference: Vec
     alive: object
     failure: object
@@ -94,9 +99,11 @@ class State(NamedTuple):
 
 def to_state(s) -> State:
     """Split a ``SimState`` (arrays; arms on the leading axis) into :class:`State`."""
-    ctrl = tuple(jax.tree_util.tree_map(lambda x, i=i: split(x[i]), s.control) for i in ARMS)
-    return State(split(s.q), split(s.qd), split_tree(s.ball), ctrl,
-                 split(s.reference), s.alive, s.failure, s.failure_time, token())
+    per_arm = lambda tree: tuple(jax.tree_util.tree_map(lambda x, i=i: split(x[i]), tree)
+                                 for i in ARMS)
+    return State(split(s.q), split(s.qd), split_tree(s.ball), per_arm(s.control),
+                 per_arm(s.hardware), split(s.reference), s.alive, s.failure, s.failure_time,
+                 token())
 
 
 def split_tree(tree):
@@ -113,10 +120,26 @@ def merge_tree(tree):
 
 def from_state(st: State, like):
     """Merge :class:`State` back into a ``SimState`` shaped like ``like``."""
-    ctrl = jax.tree_util.tree_map(lambda *arms: jnp.stack(arms), *map(merge_tree, st.control))
-    return like.__class__(merge(st.q), merge(st.qd), merge_tree(st.ball), ctrl,
-                          merge(st.reference),
-                          st.alive, st.failure, st.failure_time)
+    stack = lambda arms: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *map(merge_tree, arms))
+    return like.__class__(q=merge(st.q), qd=merge(st.qd), ball=merge_tree(st.ball),
+                          control=stack(st.control), reference=merge(st.reference),
+                          hardware=stack(st.hardware), alive=st.alive, failure=st.failure,
+                          failure_time=st.failure_time)
+
+
+# --------------------------------------------------------------------------- stage 0
+
+
+def measure(p: Prepared, state: State, k):
+    """Stage 0: what the controllers measure, ``(q_m, qd_m, per-arm sensor memory)``
+    (``hardware.sense``); the true state when the scenario has no sensors."""
+    if p.sensors is None:
+        return state.q, state.qd, (None, None)
+    n = len(state.q[0])
+    z = split(hardware.noise(p.sensors, k, (2, 2, n), jnp.result_type(state.q[0][0])))
+    out = [hardware.sense(p.sensors, state.hardware[i].sensors, state.q[i], state.qd[i],
+                          z[i][0], z[i][1], p.dt, k == 0) for i in ARMS]
+    return Vec(o[1] for o in out), Vec(o[2] for o in out), tuple(o[0] for o in out)
 
 
 # --------------------------------------------------------------------------- stage 1
@@ -192,15 +215,16 @@ def sensing(p: Prepared, q, qd, c=identity) -> Sensed:
     return Sensed(ch, links, J, M, G, x, R, tuple(mv(J[i], qd[i]) for i in ARMS))
 
 
-def task_errors(p: Prepared, state: State, ref: Reference, sensed: Sensed):
+def task_errors(p: Prepared, q, qd, ref: Reference, sensed: Sensed):
     """The hands' references of eq. (13) (``control.hand_references``) and the errors of both
-    arms, eqs. (16), (19) (``control.errors``). Returns (errors, x_ref, xd_ref) per arm."""
+    arms, eqs. (16), (19) (``control.errors``), at the measured (q, qd). Returns (errors,
+    x_ref, xd_ref) per arm."""
     compose = lambda R, R_rel: tuple(rot(R, col) for col in R_rel)
     x_ref, xd_ref, R_ref = control.hand_references(p.controller, ref.x, ref.xd, ref.R,
                                                    sensed.x, sensed.xd, sensed.R, p.x0,
                                                    p.R_rel, compose)
     rotation_error = lambda R, R_ref: vec(K.rotation_error(R, R_ref))
-    err = tuple(control.errors(p.controller.kappa, state.q[i], state.qd[i], ref.joint[i].q,
+    err = tuple(control.errors(p.controller.kappa, q[i], qd[i], ref.joint[i].q,
                                ref.joint[i].qd, sensed.x[i], sensed.R[i], sensed.xd[i],
                                x_ref[i], R_ref[i], xd_ref[i], rotation_error) for i in ARMS)
     return err, x_ref, xd_ref
@@ -225,6 +249,16 @@ def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=ident
         torques.append(tq)
         coriolis.append(h_qd)
     return tuple(new_ctrl), tuple(torques), tuple(coriolis)
+
+
+def actuate(p: Prepared, state: State, tau, k):
+    """Stage 3b: the torques the actuators apply this period (per arm) and their memory
+    (``hardware.actuate``); ``tau`` itself when the scenario has no actuators."""
+    if p.actuators is None:
+        return tau, (None, None)
+    out = [hardware.actuate(p.actuators, state.hardware[i].actuators, tau[i], p.dt, k == 0)
+           for i in ARMS]
+    return tuple(o[1] for o in out), tuple(o[0] for o in out)
 
 
 # --------------------------------------------------------------------------- stage 4
@@ -260,13 +294,14 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
     return Vec(q_new), Vec(qd_new), dynamics.ball_euler(ball, accel, h), f_hand
 
 
-def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed, coriolis, c=identity):
+def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed | None, coriolis, c=identity):
     """Stage 4: ``substeps`` physics steps under the held torques; the first reuses the
-    controller's kinematics. Returns (q, qd, ball) after the period and the hand forces of
-    the first substep."""
+    controller's kinematics unless ``sensed`` is None (the controller saw another state).
+    Returns (q, qd, ball) after the period and the hand forces of the first substep."""
     h = p.dt / p.substeps
-    kin = [(sensed.chain[i], sensed.links[i], sensed.J[i], sensed.M[i], sensed.G[i])
-           for i in ARMS]
+    kin = None if sensed is None else [
+        (sensed.chain[i], sensed.links[i], sensed.J[i], sensed.M[i], sensed.G[i]) for i in ARMS]
+    coriolis = None if sensed is None else coriolis
     q, qd, ball, f_hand = _physics_step(p, q, qd, ball, tau_u, t, h, kin, coriolis, c)
     if p.substeps > 1:
         def sub_step(carry, j):
@@ -282,16 +317,17 @@ def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed, coriolis, c=iden
 
 def check_failure(p: Prepared, state: State, candidate, err, t, c=identity):
     """Stage 5: ``failure.detect`` after the physics of the period, then freezing.
-    ``candidate`` is (q, qd, ball, control) after the period; the caller sets the new state's
-    reference. Returns ``(new_state, margin)``."""
-    q_new, qd_new, ball_new, _ = candidate
+    ``candidate`` is (q, qd, ball, control, hardware) after the period; the caller sets the new
+    state's reference. Returns ``(new_state, margin)``."""
+    q_new, qd_new, ball_new = candidate[:3]
     hands = Vec(p.bases[i] + vec(K.chain(p.arm, q_new[i], c).origins[-1]) for i in ARMS)
     v = failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new), qd_new,
                        hands, Vec(e.e_x for e in err))
     # materialise the verdict and the candidate once: each is consumed by every state scalar
     v, candidate = c((v, candidate))
-    kept = where(v.accept, candidate, (state.q, state.qd, state.ball, state.control))
-    return State(*kept, reference=state.reference, alive=v.alive,
+    q, qd, ball, ctrl, hw = where(v.accept, candidate, (state.q, state.qd, state.ball,
+                                                        state.control, state.hardware))
+    return State(q, qd, ball, ctrl, hw, reference=state.reference, alive=v.alive,
                  failure=jnp.where(v.failed_now, v.code, state.failure),
                  failure_time=jnp.where(v.failed_now, t + p.dt, state.failure_time),
                  token=advance(state.token)), v.margin
@@ -301,7 +337,7 @@ def check_failure(p: Prepared, state: State, candidate, err, t, c=identity):
 
 
 def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t, margin) -> dict:
+            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m) -> dict:
     """The log row of the step in the Vec layout (fields of the engine's ``Log``)."""
     arms = lambda f: Vec(f(i) for i in ARMS)
     task = [p.controller.task.terms(ctrl_new[i].task) for i in ARMS]
@@ -317,7 +353,8 @@ def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sense
         joint_force=arms(lambda i: joint[i].force),
         joint_stiffness_diag=arms(lambda i: diagonal(joint[i].stiffness)),
         joint_damping_diag=arms(lambda i: diagonal(joint[i].damping)),
-        tau=arms(lambda i: torques[i].total), tau_basic=arms(lambda i: torques[i].basic),
+        tau=arms(lambda i: torques[i].total), tau_applied=Vec(applied), q_sensed=q_m,
+        qd_sensed=qd_m, tau_basic=arms(lambda i: torques[i].basic),
         tau_task=arms(lambda i: torques[i].task), tau_joint=arms(lambda i: torques[i].joint),
         hand_force=Vec(f_hand), hand_distance=norm(sensed.x[1] - sensed.x[0]),
         ball_position=state.ball.position, alive=state.alive, failure=new.failure,
@@ -330,17 +367,21 @@ def control_step(p: Prepared, state: State, k, row_cls):
     ``simulate.reference_step``."""
     t = k * p.dt
     c = lambda values: cut(values, state.token)
+    q_m, qd_m, sensor_memory = measure(p, state, k)
     # the reference is cut on its own: it stays unbatched when only the disturbances are swept
     ref = c(references(p, state.reference, t, c))
-    sensed = sensing(p, state.q, state.qd, c)
-    err, x_ref, xd_ref = task_errors(p, state, ref, sensed)
+    sensed = sensing(p, q_m, qd_m, c)
+    err, x_ref, xd_ref = task_errors(p, q_m, qd_m, ref, sensed)
     sensed, err = c((sensed, err))
-    ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, state.qd, c))
-    tau_u = tuple(tq.total for tq in torques)
-    q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, tau_u, t,
-                                              sensed, coriolis, c)
-    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new), err, t, c)
+    ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
+    applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
+    q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, applied, t,
+                                              sensed if p.sensors is None else None, coriolis,
+                                              c)
+    memory = tuple(hardware.HardwareState(sensor_memory[i], actuator_memory[i]) for i in ARMS)
+    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory), err, t,
+                                c)
     new = new._replace(reference=ref.q_next)
     row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t,
-                  margin)
+                  margin, applied, q_m, qd_m)
     return new, row_cls(**row)
