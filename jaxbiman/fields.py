@@ -116,6 +116,8 @@ def unit(obj, path: str) -> str | None:
     for f in dataclasses.fields(obj):
         if f.name == head:
             value = getattr(obj, head)
+            if value is None and "optional" in f.metadata:  # an absent optional part
+                value = f.metadata["optional"]()
             if rest:
                 return unit(value, rest) if dataclasses.is_dataclass(value) else None
             return f.metadata.get("unit")

@@ -509,3 +509,34 @@ def fig_boundary(traced: dict, gridded: dict | None = None):
     else:
         axes[0, 0].legend(fontsize=7)
     return fig
+
+
+def fig_probability_maps(results: dict, x: str, y: str, over: str):
+    """Success probability over dimension ``over`` (a seed axis) of grid sweeps, one panel per
+    label of ``results`` (``{label: SweepResult}`` over the same grid with axes x, y, over);
+    each cell is annotated with its probability."""
+    labels = list(results)
+    fig, axes = plt.subplots(1, len(labels), figsize=(4.4 * len(labels), 3.6), squeeze=False,
+                             constrained_layout=True)
+    for ax, label in zip(axes[0], labels, strict=True):
+        res = results[label]
+        rest = list(res.reduced_axes(over))
+        if sorted(rest) != sorted([x, y]):
+            raise ValueError(f"fig_probability_maps: {label} has axes {rest} besides {over!r}, "
+                             f"expected {x!r} and {y!r}")
+        p = res.success_probability(over)
+        if rest.index(x) == 0:  # rows along y, columns along x
+            p = p.T
+        ux, uy = np.asarray(res.axes[x], float), np.asarray(res.axes[y], float)
+        mesh = ax.pcolormesh(np.arange(len(ux)), np.arange(len(uy)), p, shading="nearest",
+                             cmap="RdYlGn", vmin=0.0, vmax=1.0)
+        for j in range(len(uy)):
+            for i in range(len(ux)):
+                ax.text(i, j, f"{p[j, i]:.2f}", ha="center", va="center", fontsize=7)
+        ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux], rotation=90, fontsize=7)
+        ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy], fontsize=7)
+        n = len(res.axes[over])
+        ax.set_title(f"{label}: success probability ({n} seeds)", fontsize=9)
+        _grid_axes(ax, x, y)
+    fig.colorbar(mesh, ax=axes[0].tolist(), label="P(completed)")
+    return fig

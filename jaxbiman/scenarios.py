@@ -182,6 +182,12 @@ def _from_plain(template, data, where: str):
     changes = {}
     for name, value in data.items():
         old, path = getattr(template, name), f"{where}.{name}"
+        optional = names[name].metadata.get("optional")
+        if optional is not None and value is None:
+            changes[name] = None
+            continue
+        if optional is not None and old is None:
+            old = optional()  # an absent part: its fields over the default's
         if dataclasses.is_dataclass(old):
             if not isinstance(value, dict):
                 raise ValueError(f"{path} wants a dict of {type(old).__name__} fields, got "

@@ -117,7 +117,6 @@ def batched_scenario(base: Scenario, conditions: dict):
     ``in_axes`` is the matching pytree of 0 (swept) and None (shared), for ``jax.vmap``.
     """
     sc = base
-    axes = jax.tree_util.tree_map(lambda _: None, base)
     for path, values in conditions.items():
         leaf = np.asarray(get_path(base, path))
         # the scenario's dtype (a float32 scenario gets float32 axes, or the scan's carry
@@ -137,6 +136,9 @@ def batched_scenario(base: Scenario, conditions: dict):
                 raise ValueError(f"sweep axis {path!r}: values of shape {values.shape[1:]} per "
                                  f"condition, expected {leaf.shape}")
         sc = set_path(sc, path, jnp.asarray(values))
+    # after the values: a path into an absent optional part (actuators.delay) has put it in
+    axes = jax.tree_util.tree_map(lambda _: None, sc)
+    for path in conditions:
         axes = set_path(axes, path, 0)
     return sc, axes
 
