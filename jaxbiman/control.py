@@ -150,11 +150,16 @@ def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref,
     """
     e = q - q_ref  # eq. (16)
     ed = qd - qd_ref
-    # eq. (19); orientation as the rotation error, consistent with the geometric Jacobian
-    # (PAPER_NOTES 8) rather than roll-pitch-yaw differences
-    e_x = concat(x - x_ref, rotation_error(R, R_ref))
+    e_x = pose_error(x, R, x_ref, R_ref, rotation_error)
     ed_x = xd - xd_ref
     return Errors(e, ed, ed + kappa * e, e_x, ed_x, ed_x + kappa * e_x)
+
+
+def pose_error(x, R, x_ref, R_ref, rotation_error=robot.rotation_error):
+    """The task error e_x (6,) [m; rad] of eq. (19) of a hand at (x, R) against (x*, R*):
+    orientation as the rotation error, consistent with the geometric Jacobian (PAPER_NOTES 8)
+    rather than roll-pitch-yaw differences."""
+    return concat(x - x_ref, rotation_error(R, R_ref))  # eq. (19)
 
 
 def hand_references(ctrl: Controller, x_ref, xd_ref, R_ref, x, xd, R, x0, R_rel, compose):

@@ -143,8 +143,9 @@ def update(acc: Accumulator, row) -> Accumulator:
     live = row.alive
     w = live.astype(jnp.result_type(row.dt))
     eps2 = sum_last(row.eps_x**2)
-    pos2 = sum_last(row.e_x[..., :3] ** 2)
-    rot2 = sum_last(row.e_x[..., 3:] ** 2)
+    # the true hands' errors (the controller's measured ones differ only with sensors)
+    pos2 = sum_last(row.e_true[..., :3] ** 2)
+    rot2 = sum_last(row.e_true[..., 3:] ** 2)
     eps, pos = apply(safe_sqrt, eps2), apply(safe_sqrt, pos2)  # finite gradients at zero
     k, d, f = abs(row.stiffness_diag), abs(row.damping_diag), abs(row.force)
     keep_max = lambda old, new: where(live, maximum(old, new), old)

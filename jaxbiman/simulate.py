@@ -5,11 +5,17 @@ Timing: the controller runs every ``control_dt`` and its torque is held (zero-or
 pass (:func:`jaxbiman.robot.arm_terms`) per arm, shared with the controller on the first
 substep; the state carries only what cannot be derived (q, qd, ball, adapted terms).
 
-The reference step is staged with the fast kernels' stage names (:func:`references`,
-:func:`sensing`, :func:`task_errors`, :func:`controls`, :func:`physics`,
-:func:`check_failure`, :func:`log_row`); each stage calls the models' own code (``control``,
-``adaptation`` via the scenario's laws, ``dynamics``, ``failure``, ``metrics``), which the fast
-engine runs too, on :class:`~jaxbiman.algebra.Vec`.
+The reference step is staged with the fast kernels' stage names (:func:`measure`,
+:func:`references`, :func:`sensing`, :func:`task_errors`, :func:`true_errors`,
+:func:`controls`, :func:`actuate`, :func:`physics`, :func:`check_failure`, :func:`log_row`);
+each stage calls the models' own code (``control``, ``adaptation`` via the scenario's laws,
+``dynamics``, ``failure``, ``hardware``, ``metrics``), which the fast engine runs too, on
+:class:`~jaxbiman.algebra.Vec`.
+
+With ``Scenario.sensors`` the controller works on the measured (q, qd) (:mod:`jaxbiman.hardware`)
+and the physics computes its own kinematics at the true state; with ``Scenario.actuators`` the
+physics gets the delayed, lagged and limited torque (``Log.tau_applied``). Without them (the
+default) both are the paper's ideal loop, unchanged.
 
 Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
 *unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
@@ -79,7 +85,8 @@ class Log(NamedTuple):
     x_ref: jax.Array  # (N, 2, 3) m
     xd: jax.Array  # (N, 2, 6) hand twist [m/s; rad/s]
     xd_ref: jax.Array  # (N, 2, 6)
-    e_x: jax.Array  # (N, 2, 6) task error [m; rad]
+    e_x: jax.Array  # (N, 2, 6) task error [m; rad], as the controller measured it
+    e_true: jax.Array  # (N, 2, 6) task error of the true hands (= e_x without sensors)
     eps_x: jax.Array  # (N, 2, 6) task sliding error
     eps: jax.Array  # (N, 2, n) joint sliding error, rad/s
     force: jax.Array  # (N, 2, 6) adapted feedforward F_x, N / N m
@@ -214,7 +221,8 @@ def sensing(sc: Scenario, su: _Setup, q, qd) -> Sensed:
 
 def task_errors(sc: Scenario, su: _Setup, q, qd, ref: Reference, sensed: Sensed):
     """The hands' references of eq. (13) (planned or leader-follower) and the errors of both
-    arms, eqs. (16), (19), at the measured (q, qd) (2, n)."""
+    arms, eqs. (16), (19), at the measured (q, qd) (2, n); returns (errors, x_ref, xd_ref,
+    R_ref)."""
     x_ref, xd_ref, R_ref = control.hand_references(
         sc.controller, ref.x, ref.xd, ref.R, sensed.x, sensed.xd, sensed.R, su.x0,
         su.R0[0].T @ su.R0[1], jnp.matmul)
@@ -222,7 +230,19 @@ def task_errors(sc: Scenario, su: _Setup, q, qd, ref: Reference, sensed: Sensed)
     err = jax.vmap(control.errors, in_axes=(None,) + (0,) * 10)(
         sc.controller.kappa, q, qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R,
         sensed.xd, x_ref, R_ref, xd_ref)
-    return err, x_ref, xd_ref
+    return err, x_ref, xd_ref, R_ref
+
+
+def true_errors(sc: Scenario, su: _Setup, state: SimState, sensed: Sensed, err, x_ref, R_ref):
+    """The true hands' task errors (2, 6) and distance (``control.pose_error``): with sensors
+    the controller's are of the measured hands, so the true ones take one forward kinematics
+    pass at the true q; without, they are the controller's."""
+    if sc.sensors is None:
+        return err.e_x, jnp.linalg.norm(sensed.x[1] - sensed.x[0])
+    poses = jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, state.q)
+    x = su.bases + poses[:, :3, 3]
+    return (jax.vmap(control.pose_error)(x, poses[:, :3, :3], x_ref, R_ref),
+            jnp.linalg.norm(x[1] - x[0]))
 
 
 def controls(sc: Scenario, state: SimState, qd, sensed: Sensed, err, ref: Reference):
@@ -285,7 +305,7 @@ def physics(sc: Scenario, su: _Setup, state: SimState, tau_u, t, sensed: Sensed 
     return (*carry, f_hand)
 
 
-def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t):
+def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, e_x, t):
     """Drop and instability checks after the period (``failure.detect``), then freezing: after
     an instability the last state within the limits is kept. ``candidate`` is (q, qd, ball,
     control, hardware) after the period; the new state's reference is set by the caller.
@@ -293,7 +313,7 @@ def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t):
     q_new, qd_new, ball_new = candidate[:3]
     hands = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
     v = failure.detect(sc.limits, sc.ball.radius, state.alive, (q_new, qd_new, ball_new),
-                       qd_new, hands, err.e_x)
+                       qd_new, hands, e_x)
     old = (state.q, state.qd, state.ball, state.control, state.hardware)
     q, qd, ball, ctrl, hw = jax.tree_util.tree_map(lambda a, b: jnp.where(v.accept, a, b),
                                                    candidate, old)
@@ -304,20 +324,20 @@ def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, err, t):
 
 
 def log_row(sc, state: SimState, new: SimState, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m) -> Log:
+            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m, truth) -> Log:
     """The :class:`Log` row of the step (the state at t, what the controller did)."""
     task = jax.vmap(sc.controller.task.terms, axis_size=2)(ctrl_new.task)
     joint = jax.vmap(sc.controller.joint.terms, axis_size=2)(ctrl_new.joint)
     return Log(
         t=t, dt=jnp.asarray(sc.control_dt, state.q.dtype), q=state.q, q_ref=ref.joint.q,
         qd=state.qd, qd_ref=ref.joint.qd, x=sensed.x, x_ref=x_ref, xd=sensed.xd, xd_ref=xd_ref,
-        e_x=err.e_x, eps_x=err.eps_x, eps=err.eps, force=task.force,
+        e_x=err.e_x, e_true=truth[0], eps_x=err.eps_x, eps=err.eps, force=task.force,
         stiffness_diag=diagonal(task.stiffness), damping_diag=diagonal(task.damping),
         joint_force=joint.force, joint_stiffness_diag=diagonal(joint.stiffness),
         joint_damping_diag=diagonal(joint.damping), tau=torques.total,
         tau_applied=applied, q_sensed=q_m, qd_sensed=qd_m, tau_basic=torques.basic,
         tau_task=torques.task, tau_joint=torques.joint,
-        hand_force=f_hand, hand_distance=jnp.linalg.norm(sensed.x[1] - sensed.x[0]),
+        hand_force=f_hand, hand_distance=truth[1],
         ball_position=state.ball.position, alive=state.alive, failure=new.failure,
         margin=margin)
 
@@ -332,17 +352,18 @@ def reference_step(sc: Scenario, su: _Setup, state: SimState, k):
     q_m, qd_m, sensor_memory = measure(sc, state, k)
     ref = references(sc, su, state.reference, t)
     sensed = sensing(sc, su, q_m, qd_m)
-    err, x_ref, xd_ref = task_errors(sc, su, q_m, qd_m, ref, sensed)
+    err, x_ref, xd_ref, R_ref = task_errors(sc, su, q_m, qd_m, ref, sensed)
+    truth = true_errors(sc, su, state, sensed, err, x_ref, R_ref)
     ctrl_new, torques, coriolis = controls(sc, state, qd_m, sensed, err, ref)
     applied, actuator_memory = actuate(sc, state, torques.total, k)
     q_new, qd_new, ball_new, f_hand = physics(sc, su, state, applied, t,
                                               sensed if sc.sensors is None else None, coriolis)
     memory = hardware.HardwareState(sensor_memory, actuator_memory)
     new, margin = check_failure(sc, su, state, (q_new, qd_new, ball_new, ctrl_new, memory),
-                                err, t)
+                                truth[0], t)
     new = new._replace(reference=ref.q_next)
     return new, log_row(sc, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques,
-                        f_hand, t, margin, applied, q_m, qd_m)
+                        f_hand, t, margin, applied, q_m, qd_m, truth)
 
 
 def _scan_inputs(sc: Scenario):

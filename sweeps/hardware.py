@@ -136,7 +136,7 @@ def noise_encoder(a, out: Path, show) -> str:
 
 def _judge(base, gains: dict, conditions: dict) -> dict:
     sc = base.with_gains(gains) if gains else base
-    r = jb.run_sweep(sc, conditions, product=False, chunk=64)
+    r = jb.run_sweep(sc, conditions, product=False, chunk=64, engine="reference")
     done = np.asarray(r["completed"], bool)
     err = np.asarray(r["rms_position_error_m"]).mean(-1)
     return {"success": float(done.mean()), "rms_position_mm_completed": float(
@@ -147,7 +147,7 @@ def _judge(base, gains: dict, conditions: dict) -> dict:
 def tune(a, out: Path, show) -> str:
     path = out / "tune.json"
     base = _scenarios(a.quick, **NOISE)["hybrid"]
-    n_train, n_test = (4, 4) if a.quick else (16, 32)
+    n_train, n_test = (4, 4) if a.quick else (8, 16)
     train = sample(TRAIN_BOX, n_train, seed=0)
     train["sensors.seed"] = np.arange(n_train)
     test_box = dict(TRAIN_BOX, **{"actuators.delay": (0.0, 0.020)})
@@ -193,7 +193,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="0.3 s horizon, small grids")
     p.add_argument("--stage", action="append", choices=list(STAGES),
                    help="run only these stages (repeatable; default all)")
-    p.add_argument("--tune-steps", type=int, default=20, help="Adam updates (default 20)")
+    p.add_argument("--tune-steps", type=int, default=8, help="Adam updates (default 8)")
     a = p.parse_args(argv)
     out = Path(a.out or f"out/sweeps/hardware{'-quick' if a.quick else ''}")
     out.mkdir(parents=True, exist_ok=True)

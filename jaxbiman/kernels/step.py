@@ -12,8 +12,9 @@ O(n) arm recursions of :mod:`.arm` (an independent algorithm, tested equal to
 :mod:`jaxbiman.robot`), the Cholesky solves and where the fusion cuts go (:mod:`.xla`).
 
 Stages (arms on the outer index, 0 = left, 1 = right), named as in the reference:
-:func:`measure`, :func:`references`, :func:`sensing`, :func:`task_errors`, :func:`controls`,
-:func:`actuate`, :func:`physics`, :func:`check_failure`, :func:`log_row`.
+:func:`measure`, :func:`references`, :func:`sensing`, :func:`task_errors`,
+:func:`true_errors`, :func:`controls`, :func:`actuate`, :func:`physics`, :func:`check_failure`,
+:func:`log_row`.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from .tuples import cho_solve, cholesky, dot, identity, rot
 from .xla import advance, cut, token
 
 __all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
-           "task_errors", "controls", "actuate", "physics", "measure", "check_failure", "log_row",
+           "task_errors", "true_errors", "controls", "actuate", "physics", "measure",
+           "check_failure", "log_row",
            "control_step", "split_tree", "merge_tree"]
 
 ARMS = (0, 1)
@@ -218,7 +220,7 @@ def sensing(p: Prepared, q, qd, c=identity) -> Sensed:
 def task_errors(p: Prepared, q, qd, ref: Reference, sensed: Sensed):
     """The hands' references of eq. (13) (``control.hand_references``) and the errors of both
     arms, eqs. (16), (19) (``control.errors``), at the measured (q, qd). Returns (errors,
-    x_ref, xd_ref) per arm."""
+    x_ref, xd_ref, R_ref) per arm."""
     compose = lambda R, R_rel: tuple(rot(R, col) for col in R_rel)
     x_ref, xd_ref, R_ref = control.hand_references(p.controller, ref.x, ref.xd, ref.R,
                                                    sensed.x, sensed.xd, sensed.R, p.x0,
@@ -227,7 +229,19 @@ def task_errors(p: Prepared, q, qd, ref: Reference, sensed: Sensed):
     err = tuple(control.errors(p.controller.kappa, q[i], qd[i], ref.joint[i].q,
                                ref.joint[i].qd, sensed.x[i], sensed.R[i], sensed.xd[i],
                                x_ref[i], R_ref[i], xd_ref[i], rotation_error) for i in ARMS)
-    return err, x_ref, xd_ref
+    return err, x_ref, xd_ref, R_ref
+
+
+def true_errors(p: Prepared, state: State, sensed: Sensed, err, x_ref, R_ref, c=identity):
+    """The true hands' task errors (per arm) and distance (``control.pose_error``); the
+    controller's without sensors."""
+    if p.sensors is None:
+        return tuple(e.e_x for e in err), norm(sensed.x[1] - sensed.x[0])
+    chains = [K.chain(p.arm, state.q[i], c) for i in ARMS]
+    x = [p.bases[i] + vec(chains[i].origins[-1]) for i in ARMS]
+    rotation_error = lambda R, R_ref: vec(K.rotation_error(R, R_ref))
+    return (tuple(control.pose_error(x[i], chains[i].rotations[-1], x_ref[i], R_ref[i],
+                                     rotation_error) for i in ARMS), norm(x[1] - x[0]))
 
 
 # --------------------------------------------------------------------------- stage 3
@@ -315,14 +329,14 @@ def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed | None, coriolis,
 # --------------------------------------------------------------------------- stage 5
 
 
-def check_failure(p: Prepared, state: State, candidate, err, t, c=identity):
+def check_failure(p: Prepared, state: State, candidate, e_x, t, c=identity):
     """Stage 5: ``failure.detect`` after the physics of the period, then freezing.
     ``candidate`` is (q, qd, ball, control, hardware) after the period; the caller sets the new
     state's reference. Returns ``(new_state, margin)``."""
     q_new, qd_new, ball_new = candidate[:3]
     hands = Vec(p.bases[i] + vec(K.chain(p.arm, q_new[i], c).origins[-1]) for i in ARMS)
     v = failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new), qd_new,
-                       hands, Vec(e.e_x for e in err))
+                       hands, Vec(e_x))
     # materialise the verdict and the candidate once: each is consumed by every state scalar
     v, candidate = c((v, candidate))
     q, qd, ball, ctrl, hw = where(v.accept, candidate, (state.q, state.qd, state.ball,
@@ -337,7 +351,7 @@ def check_failure(p: Prepared, state: State, candidate, err, t, c=identity):
 
 
 def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sensed, err, x_ref,
-            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m) -> dict:
+            xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m, truth) -> dict:
     """The log row of the step in the Vec layout (fields of the engine's ``Log``)."""
     arms = lambda f: Vec(f(i) for i in ARMS)
     task = [p.controller.task.terms(ctrl_new[i].task) for i in ARMS]
@@ -346,6 +360,7 @@ def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sense
         t=t, dt=p.dt, q=state.q, q_ref=arms(lambda i: ref.joint[i].q), qd=state.qd,
         qd_ref=arms(lambda i: ref.joint[i].qd), x=Vec(sensed.x), x_ref=Vec(x_ref),
         xd=Vec(sensed.xd), xd_ref=Vec(xd_ref), e_x=arms(lambda i: err[i].e_x),
+        e_true=Vec(truth[0]),
         eps_x=arms(lambda i: err[i].eps_x), eps=arms(lambda i: err[i].eps),
         force=arms(lambda i: task[i].force),
         stiffness_diag=arms(lambda i: diagonal(task[i].stiffness)),
@@ -356,7 +371,7 @@ def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sense
         tau=arms(lambda i: torques[i].total), tau_applied=Vec(applied), q_sensed=q_m,
         qd_sensed=qd_m, tau_basic=arms(lambda i: torques[i].basic),
         tau_task=arms(lambda i: torques[i].task), tau_joint=arms(lambda i: torques[i].joint),
-        hand_force=Vec(f_hand), hand_distance=norm(sensed.x[1] - sensed.x[0]),
+        hand_force=Vec(f_hand), hand_distance=truth[1],
         ball_position=state.ball.position, alive=state.alive, failure=new.failure,
         margin=margin)
 
@@ -371,7 +386,8 @@ def control_step(p: Prepared, state: State, k, row_cls):
     # the reference is cut on its own: it stays unbatched when only the disturbances are swept
     ref = c(references(p, state.reference, t, c))
     sensed = sensing(p, q_m, qd_m, c)
-    err, x_ref, xd_ref = task_errors(p, q_m, qd_m, ref, sensed)
+    err, x_ref, xd_ref, R_ref = task_errors(p, q_m, qd_m, ref, sensed)
+    truth = true_errors(p, state, sensed, err, x_ref, R_ref, c)
     sensed, err = c((sensed, err))
     ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
     applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
@@ -379,9 +395,9 @@ def control_step(p: Prepared, state: State, k, row_cls):
                                               sensed if p.sensors is None else None, coriolis,
                                               c)
     memory = tuple(hardware.HardwareState(sensor_memory[i], actuator_memory[i]) for i in ARMS)
-    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory), err, t,
-                                c)
+    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory), truth[0],
+                                t, c)
     new = new._replace(reference=ref.q_next)
     row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t,
-                  margin, applied, q_m, qd_m)
+                  margin, applied, q_m, qd_m, truth)
     return new, row_cls(**row)
