@@ -69,6 +69,18 @@ class Vibration:
         return minimum(y, 0.0) * axis, maximum(y, 0.0) * axis  # eq. (25)
 
 
+def _direction_field():
+    """The push's wrench pattern (6,), world frame: eq. (29)'s [1, 1, 1, 0, 0, 0]."""
+    return param(unit="", low=-1e3, high=1e3, shape=(6,),
+                 factory=lambda: jnp.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]))
+
+
+def _joint_mask_field():
+    """The diagonal of Gamma (n,), eq. (31): the proximal joints [1, 1, 0, 0, 0, 0]."""
+    return param(unit="per joint", low=0.0, high=1.0, shape=("n",),
+                 factory=lambda: jnp.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Push:
@@ -85,10 +97,8 @@ class Push:
 
     amplitude: jax.Array = param(0.0, unit="N", low=0.0)
     frequency: jax.Array = param(1.0, unit="Hz", low=0.0)
-    direction: jax.Array = param(unit="", low=-1e3, high=1e3, shape=(6,),
-                                 factory=lambda: jnp.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]))
-    joint_mask: jax.Array = param(unit="per joint", low=0.0, high=1.0, shape=("n",),
-                                  factory=lambda: jnp.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    direction: jax.Array = _direction_field()
+    joint_mask: jax.Array = _joint_mask_field()
     point: str = choice("end_effector", POINTS)
 
     def wrench(self, t):
@@ -173,10 +183,8 @@ class RandomPush:
     onset_low: jax.Array = param(0.0, unit="s", low=0.0)
     onset_high: jax.Array = param(2.0, unit="s", low=0.0)
     frequency: jax.Array = param(1.0, unit="Hz", low=0.0)
-    direction: jax.Array = param(unit="", low=-1e3, high=1e3, shape=(6,),
-                                 factory=lambda: jnp.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]))
-    joint_mask: jax.Array = param(unit="per joint", low=0.0, high=1.0, shape=("n",),
-                                  factory=lambda: jnp.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    direction: jax.Array = _direction_field()
+    joint_mask: jax.Array = _joint_mask_field()
     seed: jax.Array = _seed_field()
     point: str = choice("end_effector", POINTS)
 

@@ -125,12 +125,16 @@ def unit(obj, path: str) -> str | None:
 
 
 def scalar_paths(obj, prefix: str = "") -> list[str]:
-    """Dotted paths of every declared field of shape () under ``obj`` (one number per run)."""
+    """Dotted paths of every declared real field of shape () under ``obj`` (one number per
+    run; integer leaves, the seeds, are left out), absent optional parts included."""
     out = []
     for f in dataclasses.fields(obj):
         value, name = getattr(obj, f.name), f"{prefix}{f.name}"
+        if value is None and "optional" in f.metadata:  # an absent part: its default's paths
+            value = f.metadata["optional"]()
         if "unit" in f.metadata and f.metadata["shape"] == ():
-            out.append(name)
+            if np.asarray(value).dtype.kind not in "iu":  # a seed is not a quantity
+                out.append(name)
         elif dataclasses.is_dataclass(value) and not isinstance(value, type):
             out.extend(scalar_paths(value, name + "."))
     return out

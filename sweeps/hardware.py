@@ -5,13 +5,15 @@ Stages (each a resumable sweep or a JSON in --out; a re-run loads what finished)
   delay_push      success probability over loop delay 0-20 ms x push amplitude (1 Hz, the
                   paper's 10 N / 50 Hz vibration), 8 sensor-noise seeds each (q noise 1e-4
                   rad, qd noise 1e-3 rad/s)
+  delay_boundary  the critical delay traced by jb.boundary across the push amplitude
   torque_vibration  hard torque limits (a fraction of each joint's peak torque in the paper's
                   task-space run) x vibration amplitude (50 Hz), no push
   noise_encoder   q noise x encoder resolution, velocity from filtered differences of the
                   measured q (100 Hz cut-off), 8 seeds, the paper's push and vibration
   tune            tune_robust of the hybrid gains with delay and noise among the training
                   conditions; held-out success and error against the paper's gains
-Writes PNG maps, tables (hardware.md) and JSON; about 25 minutes on 2 cores (--quick: 0.3 s
+Writes PNG maps, tables (STAGE.md, and hardware.md once every stage has run) and JSON; about
+35 minutes on 2 cores (--quick: 0.3 s
 horizon and small grids, to check the script).
 """
 
@@ -93,6 +95,32 @@ def delay_push(a, out: Path, show) -> str:
             + _table(res, "actuators.delay", "push.amplitude", "sensors.seed"))
 
 
+def delay_boundary(a, out: Path, show) -> str:
+    """The critical delay itself, traced (jb.boundary: the margin is continuous in a
+    fractional delay), across the push amplitude, at one noise seed."""
+    amps = [50.0] if a.quick else [50.0, 200.0, 500.0, 2000.0]
+    traced = {}
+    for label, base in _scenarios(a.quick, **NOISE).items():
+        traced[label] = jb.boundary(base, "actuators.delay", {"push.amplitude": amps},
+                                    bracket=(0.0, 0.02), tol=1e-4, progress=show)
+        traced[label].save(out / f"delay_boundary_{label.replace(' ', '_')}")
+    fig = plots.fig_boundary(traced)
+    fig.savefig(out / "delay_boundary.png", dpi=100)
+    plots.plt.close(fig)
+    rows = ["| push amplitude (N) | " + " | ".join(f"{k}: critical delay (ms)" for k in traced)
+            + " |", "|---|" + "---|" * len(traced)]
+    for i, amp in enumerate(amps):
+        cells = []
+        for b in traced.values():
+            c, status = float(np.ravel(b.critical)[i]), np.ravel(b.status)[i]
+            cells.append(f"{1e3 * c:.2f}" if status == "found" else
+                         f"{status} ({1e3 * float(np.ravel(b.holds)[i]):.2f})")
+        rows.append(f"| {amp:g} | " + " | ".join(cells) + " |")
+    total = sum(int(np.sum(b.rollouts)) for b in traced.values())
+    return ("## The critical delay, traced (jb.boundary along actuators.delay, tol 0.1 ms)\n\n"
+            + "\n".join(rows) + f"\n\n{total} rollouts in all; noise seed 0.\n")
+
+
 def _peak_torque(quick: bool) -> np.ndarray:
     base = _scenarios(quick)["task space"]
     log = jb.rollout(base)
@@ -141,13 +169,13 @@ def _judge(base, gains: dict, conditions: dict) -> dict:
     err = np.asarray(r["rms_position_error_m"]).mean(-1)
     return {"success": float(done.mean()), "rms_position_mm_completed": float(
         1e3 * np.mean(err[done])) if done.any() else float("nan"),
-            "rms_position_mm_all": float(1e3 * np.mean(err))}
+            "completed": done.tolist(), "rms_position_mm": (1e3 * err).tolist()}
 
 
 def tune(a, out: Path, show) -> str:
     path = out / "tune.json"
     base = _scenarios(a.quick, **NOISE)["hybrid"]
-    n_train, n_test = (4, 4) if a.quick else (8, 16)
+    n_train, n_test = (4, 4) if a.quick else (16, 32)
     train = sample(TRAIN_BOX, n_train, seed=0)
     train["sensors.seed"] = np.arange(n_train)
     test_box = dict(TRAIN_BOX, **{"actuators.delay": (0.0, 0.020)})
@@ -156,6 +184,11 @@ def tune(a, out: Path, show) -> str:
     if path.exists():
         result = json.loads(path.read_text())
         show(f"stage tune: loaded from {path}")
+        if "completed" not in result["paper"]:  # a run before per-condition results: judge
+            for name, gains in (("paper", {}), ("tuned", result["gains"])):
+                result[name] = _judge(base, gains, test)
+            result["test_delay"] = np.asarray(test["actuators.delay"]).tolist()
+            path.write_text(json.dumps(result, indent=1))
     else:
         tuned = jb.tune_robust(base, TUNED, train, steps=3 if a.quick else a.tune_steps,
                                learning_rate=0.1, progress=show)
@@ -163,7 +196,8 @@ def tune(a, out: Path, show) -> str:
                   "seconds": tuned.seconds, "compile_seconds": tuned.compile_seconds,
                   "paper": _judge(base, {}, test), "tuned": _judge(base, tuned.gains(), test),
                   "paper_train": _judge(base, {}, train),
-                  "tuned_train": _judge(base, tuned.gains(), train)}
+                  "tuned_train": _judge(base, tuned.gains(), train),
+                  "test_delay": np.asarray(test["actuators.delay"]).tolist()}
         path.write_text(json.dumps(result, indent=1))
     rows = ["| gains | held-out success | held-out RMS pos. (mm, completed) | train success |",
             "|---|---|---|---|"]
@@ -171,6 +205,21 @@ def tune(a, out: Path, show) -> str:
         h, t = result[name], result[f"{name}_train"]
         rows.append(f"| {name} | {h['success']:.2f} | {h['rms_position_mm_completed']:.2f} | "
                     f"{t['success']:.2f} |")
+    p_ok, t_ok = (np.asarray(result[k]["completed"], bool) for k in ("paper", "tuned"))
+    both = p_ok & t_ok
+    errs = {k: np.asarray(result[k]["rms_position_mm"]) for k in ("paper", "tuned")}
+    delay = 1e3 * np.asarray(result["test_delay"])
+    bins = [(0, 5), (5, 10), (10, 15), (15, 20)]
+    inside = [(delay >= lo) & (delay < hi) for lo, hi in bins]
+    by_delay = " ".join(f"{lo}-{hi} ms: {int(p_ok[m].sum())} -> {int(t_ok[m].sum())} of "
+                        f"{int(m.sum())};" for (lo, hi), m in zip(bins, inside, strict=True))
+    rows.append("")
+    rows.append(f"On the {int(both.sum())} held-out conditions both complete, RMS position error "
+                f"{errs['paper'][both].mean():.2f} mm (paper) and {errs['tuned'][both].mean():.2f}"
+                f" mm (tuned). Held-out completions by delay, paper -> tuned: {by_delay}"
+                f" {int((t_ok & ~p_ok).sum())} conditions only the tuned gains hold, "
+                f"{int((p_ok & ~t_ok).sum())} only the paper's. One training draw and one "
+                f"descent: no spread over draws or seeds was measured.")
     return ("## Robust tuning with delay and noise in the training conditions (hybrid)\n\n"
             f"tune_robust of {len(TUNED)} gain fields (19 log-gains), {n_train} training "
             f"conditions (push 10-100 N at 0.2-10 Hz, delay 0-10 ms, noise seeds), "
@@ -180,7 +229,8 @@ def tune(a, out: Path, show) -> str:
             f"{min(result['cost']):.3f}.\n\n" + "\n".join(rows) + "\n")
 
 
-STAGES = {"delay_push": delay_push, "torque_vibration": torque_vibration,
+STAGES = {"delay_push": delay_push, "delay_boundary": delay_boundary,
+          "torque_vibration": torque_vibration,
           "noise_encoder": noise_encoder, "tune": tune}
 
 
@@ -193,7 +243,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="0.3 s horizon, small grids")
     p.add_argument("--stage", action="append", choices=list(STAGES),
                    help="run only these stages (repeatable; default all)")
-    p.add_argument("--tune-steps", type=int, default=8, help="Adam updates (default 8)")
+    p.add_argument("--tune-steps", type=int, default=12, help="Adam updates (default 12)")
     a = p.parse_args(argv)
     out = Path(a.out or f"out/sweeps/hardware{'-quick' if a.quick else ''}")
     out.mkdir(parents=True, exist_ok=True)
@@ -203,9 +253,10 @@ def main(argv=None):
         text = STAGES[name](a, out, show)
         (out / f"{name}.md").write_text(text)
         parts.append(text)
-    names = a.stage or list(STAGES)
-    if set(names) == set(STAGES):
-        (out / "hardware.md").write_text("# Before hardware\n\n" + "\n".join(parts))
+    done = [out / f"{name}.md" for name in STAGES]
+    if all(p.exists() for p in done):  # every stage has run (now or before): the whole report
+        (out / "hardware.md").write_text(
+            "# Before hardware\n\n" + "\n".join(p.read_text() for p in done))
     print("\n".join(parts))
 
 

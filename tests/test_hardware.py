@@ -242,3 +242,22 @@ def test_paths_into_absent_parts(base):
     assert sc.sensors is None
     again = jb.Scenario.from_dict(sc.to_dict())
     assert float(again.actuators.delay) == 0.002 and again.sensors is None
+
+
+def test_cli_sweeps_a_delay_and_seeds(tmp_path, capsys):
+    """The command line reaches the hardware leaves like any other (a path into an absent part
+    puts it in); the delay acted."""
+    import json
+
+    from jaxbiman import cli
+
+    out = tmp_path / "hw"
+    code = cli.main(["--no-cache", "sweep", "--scenario", "task_space", "--steps", "60",
+                     "--axis", "actuators.delay=0,0.003", "--axis", "sensors.seed=0,1",
+                     "--out", str(out), "--engine", "reference"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["conditions"] == 4
+    res = jb.load_sweep(out)
+    err = np.asarray(res.grid("rms_position_error_m"))  # (delay, seed, arm)
+    assert np.all(np.abs(err[1] - err[0]) > 1e-9)

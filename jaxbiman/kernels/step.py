@@ -387,7 +387,7 @@ def control_step(p: Prepared, state: State, k, row_cls):
     ref = c(references(p, state.reference, t, c))
     sensed = sensing(p, q_m, qd_m, c)
     err, x_ref, xd_ref, R_ref = task_errors(p, q_m, qd_m, ref, sensed)
-    truth = true_errors(p, state, sensed, err, x_ref, R_ref, c)
+    truth = c(true_errors(p, state, sensed, err, x_ref, R_ref, c))
     sensed, err = c((sensed, err))
     ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
     applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
