@@ -7,6 +7,7 @@ float32 and :func:`paper_scenario` warns once.
 """
 
 from .adaptation import AdaptiveLaw, AdaptiveState, Law
+from .arms import ARMS, ArmSpec, panda, ur5
 from .boundaries import Boundary, boundary
 from .boundaries import sensitivity as boundary_sensitivity
 from .control import Controller
@@ -35,18 +36,30 @@ from .robot import (
     inverse_dynamics,
     jacobian,
     make_arm,
+    make_chain,
     mass_matrix,
 )
-from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario, validate
+from .scenarios import PAPER_SCENARIOS, Scenario, for_arm, paper_scenario, validate
 from .simulate import Log, evaluate, rollout
 from .sweep import SweepResult, load_sweep, run_sweep, sample
-from .trajectory import MinimumJerk
+from .trajectory import MinimumJerk, Redundancy
 from .trees import cast_floating
 from .tuning import RobustObjective, tune, tune_robust
+from .urdf import UrdfChain, load_urdf, urdf_chain
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ARMS",
+    "ArmSpec",
+    "for_arm",
+    "load_urdf",
+    "urdf_chain",
+    "UrdfChain",
+    "make_chain",
+    "panda",
+    "ur5",
+    "Redundancy",
     "Actuators",
     "Sensors",
     "RandomPush",

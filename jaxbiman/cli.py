@@ -34,17 +34,27 @@ def _info(args) -> int:
 
     import jaxbiman as jb
 
-    arm = jb.puma560(armature=not args.no_armature, friction=args.friction)
+    if args.arm == "puma560":
+        arm = jb.puma560(armature=not args.no_armature, friction=args.friction)
+    elif args.no_armature or args.friction:
+        raise ValueError(f"--no-armature and --friction are PUMA 560 options; the {args.arm} "
+                         f"model has neither armature nor friction data")
+    else:
+        arm = jb.ARMS[args.arm].build()
+    spec = jb.ARMS[args.arm]
+    q = spec.posture
     np.set_printoptions(precision=4, suppress=True)
-    print("PUMA 560 (Corke's standard-DH model), SI units")
-    print("  joint   d (m)     a (m)   alpha (rad)  mass (kg)  Jm G^2 (kg m^2)")
+    print(f"{spec.description}, {arm.n} joints, SI units")
+    print("  joint   placement P_i translation (m)   mass (kg)  Jm G^2 (kg m^2)  effort (N m)")
+    t = np.asarray(arm.placement_translation)
     for i in range(arm.n):
-        print(f"  {i + 1:4d} {float(arm.d[i]):8.4f} {float(arm.a[i]):8.4f} "
-              f"{float(arm.alpha[i]):10.4f} {float(arm.mass[i]):9.2f} "
-              f"{float(arm.armature[i]):12.4f}")
-    print("fkine(qn) translation (m):", np.asarray(jb.fkine(arm, jb.QN))[:3, 3])
-    print("gravity_torque(qn) (N m):", np.asarray(jb.gravity_torque(arm, jb.QN)))
-    print("mass_matrix(qn) (kg m^2):\n", np.asarray(jb.mass_matrix(arm, jb.QN)))
+        x, y, z = t[i + 1]
+        print(f"  {i + 1:4d}   {x:8.4f} {y:8.4f} {z:8.4f}        {float(arm.mass[i]):9.2f} "
+              f"{float(arm.armature[i]):12.4f}  {float(arm.effort_limit[i]):12.1f}")
+    print("nominal posture q0 (rad):", q)
+    print("fkine(q0) translation (m):", np.asarray(jb.fkine(arm, q))[:3, 3])
+    print("gravity_torque(q0) (N m):", np.asarray(jb.gravity_torque(arm, q)))
+    print("mass_matrix(q0) (kg m^2):\n", np.asarray(jb.mass_matrix(arm, q)))
     import jax
 
     devices = jax.devices()
@@ -61,8 +71,15 @@ def _reproduce(args) -> int:
         from .scenarios import Scenario
 
         base = Scenario.from_dict(_read_json(args.scenario_file))
+    if args.arm != "puma560":
+        if base is not None and base.arm.n != 6:
+            raise ValueError(f"--arm {args.arm} maps a PUMA 560 scenario, but "
+                             f"--scenario-file has a {base.arm.n}-joint arm")
+        extra = dict(arm=args.arm)
+    else:
+        extra = {}
     run_reproduction(args.out, law_form=args.law_form, figures=not args.no_figures,
-                     progress=lambda m: print(m, flush=True), base=base)
+                     progress=lambda m: print(m, flush=True), base=base, **extra)
     if args.readings:
         from .readings import run_readings
 
@@ -445,6 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     info = sub.add_parser("info", help="print the arm model and a few reference values",
                           formatter_class=_HELP)
+    info.add_argument("--arm", default="puma560", choices=["puma560", "panda", "ur5"],
+                      help="which shipped arm (jaxbiman.arms)")
     info.add_argument("--no-armature", action="store_true", help="drop motor inertia Jm G^2")
     info.add_argument("--friction", action="store_true", help="include joint friction")
     info.set_defaults(func=_info, parser=info)
@@ -458,6 +477,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the four studies on this scenario's arm, ball, trajectory, "
                           "limits and timing (JSON of Scenario.to_dict; the studies set the "
                           "controller and the disturbances)")
+    rep.add_argument("--arm", default="puma560", choices=["puma560", "panda", "ur5"],
+                     help="run the studies on two of this arm (jaxbiman.arms: its posture, "
+                          "the paper's per-joint gains by joint role, disturbances scaled by "
+                          "payload)")
     rep.add_argument("--readings", action="store_true",
                      help="also run the readings matrix: the claims under each reading of the "
                           "paper's ambiguities (readings.md, readings.json; about 2.5 minutes "

@@ -93,6 +93,8 @@ class Push:
         joint_mask: (n,) diagonal of the reduction matrix Gamma, eq. (31): [1, 1, 0, 0, 0, 0].
         point: static, 'end_effector' (eq. (30) as written) or 'elbow' (Jacobian of the elbow
             point, the end of link 2, where the text says the force acts).
+        elbow_frame: static, the frame whose origin is the elbow (2 on the PUMA 560; the
+            shipped arms' in :mod:`jaxbiman.arms`).
     """
 
     amplitude: jax.Array = param(0.0, unit="N", low=0.0)
@@ -100,6 +102,7 @@ class Push:
     direction: jax.Array = _direction_field()
     joint_mask: jax.Array = _joint_mask_field()
     point: str = choice("end_effector", POINTS)
+    elbow_frame: int = dataclasses.field(default=2, metadata=dict(static=True))
 
     def wrench(self, t):
         """External wrench F_ext (6,) [N; N m] in the world frame at time t s, eq. (29)."""
@@ -112,7 +115,7 @@ class Push:
 
 def _reduced_torque(push, wrench, jacobian: Callable):
     """Gamma J^T F (n,) N m, eqs. (30)-(31), with J at ``push.point``."""
-    J = jacobian(2 if push.point == "elbow" else None)
+    J = jacobian(push.elbow_frame if push.point == "elbow" else None)
     return push.joint_mask * mtv(J, wrench)
 
 
@@ -174,7 +177,7 @@ class RandomPush:
         amplitude_low, amplitude_high: () N.
         onset_low, onset_high: () s.
         frequency: () f, Hz.
-        direction, joint_mask, point: as :class:`Push`.
+        direction, joint_mask, point, elbow_frame: as :class:`Push`.
         seed: () int, the realisation.
     """
 
@@ -187,6 +190,7 @@ class RandomPush:
     joint_mask: jax.Array = _joint_mask_field()
     seed: jax.Array = _seed_field()
     point: str = choice("end_effector", POINTS)
+    elbow_frame: int = dataclasses.field(default=2, metadata=dict(static=True))
 
     def draw(self, dtype=float):
         """The realisation ``(A N, t0 s)`` of this seed."""

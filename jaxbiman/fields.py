@@ -21,7 +21,8 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["param", "part", "choice", "check", "unit", "scalar_paths", "require", "traced"]
+__all__ = ["param", "part", "choice", "check", "take", "scale", "unit", "scalar_paths", "require",
+           "traced"]
 
 
 def param(default=dataclasses.MISSING, *, unit: str, low=None, high=None, low_open=False,
@@ -108,6 +109,44 @@ def check(obj, path: str, sizes: dict, batched: bool = False) -> None:
         elif dataclasses.is_dataclass(value) and not isinstance(value, type):
             bind = {k: sizes.get(v, v) for k, v in f.metadata.get("sizes", {}).items()}
             check(value, name, {**sizes, **bind}, batched)
+
+
+def take(obj, size: str, index, sizes: dict | None = None):
+    """A copy of the dataclass ``obj`` with every declared field sized by ``size`` (e.g.
+    ``"n"``) re-indexed along that axis by ``index`` (ints): ``x[..., index, ...]``.
+
+    Re-sizes a model to another arm: ``take(controller, "n", role)`` gives each joint of the
+    new arm the value of the joint it plays (``role[j]``) in the old one. Sub-models follow the
+    sizes their ``part`` binds; absent optional parts stay absent.
+    """
+    sizes = {} if sizes is None else sizes
+    index = np.asarray(index, dtype=int)
+    changes = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if "unit" in f.metadata:
+            shape = [sizes.get(s, s) for s in f.metadata["shape"]]
+            if size in shape:
+                axis = shape.index(size) - len(shape)
+                changes[f.name] = jax.numpy.asarray(np.take(np.asarray(value), index, axis=axis))
+        elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+            bind = {k: sizes.get(v, v) for k, v in f.metadata.get("sizes", {}).items()}
+            changes[f.name] = take(value, size, index, {**sizes, **bind})
+    return dataclasses.replace(obj, **changes)
+
+
+def scale(obj, unit: str, factor: float):
+    """A copy of the dataclass ``obj`` with every declared field in ``unit`` (e.g. ``"N"``)
+    times ``factor``, recursively (a disturbance scaled to another arm)."""
+    changes = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.metadata.get("unit") == unit:
+            changes[f.name] = value * factor
+        elif "unit" not in f.metadata and dataclasses.is_dataclass(value) and \
+                not isinstance(value, type):
+            changes[f.name] = scale(value, unit, factor)
+    return dataclasses.replace(obj, **changes)
 
 
 def unit(obj, path: str) -> str | None:

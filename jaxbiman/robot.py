@@ -1,13 +1,18 @@
-"""Rigid-body dynamics of a serial arm described by standard Denavit-Hartenberg rows.
+"""Rigid-body dynamics of a serial chain of revolute joints.
 
 Pure maths: nothing here knows of Pumas, balls or controllers. Every function takes an
-:class:`Arm` (an immutable pytree) and one configuration; batch with ``jax.vmap``.
+:class:`Arm` (an immutable pytree) and one configuration; batch with ``jax.vmap``. An arm is
+built from a standard or modified (Craig) Denavit-Hartenberg table (:func:`make_arm`), from
+fixed placements (:func:`make_chain`), or from a URDF file (:func:`jaxbiman.urdf.load_urdf`).
 
 Conventions (SI units throughout):
 
-* link ``i`` frame: ``T_i = T_{i-1} Rz(theta_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``;
-* centres of mass and inertia tensors are expressed in the link's own frame, inertia about
-  the centre of mass (as in Corke's Robotics Toolbox);
+* frame ``i`` (``i = 0..n``): ``T_0 = P_0`` and ``T_i = T_{i-1} Rz(q_i + offset_i) P_i``, with
+  fixed placements ``P_i``; joint ``i`` turns about the z axis of frame ``i - 1`` (through its
+  origin), and frame ``n`` is the end-effector (tool) frame. Standard DH is
+  ``P_0 = I, P_i = Tz(d_i) Tx(a_i) Rx(alpha_i)``, so frame ``i`` is DH frame ``i``;
+* link ``i``'s centre of mass and inertia tensor (about the centre of mass) are expressed in
+  frame ``i`` (as in Corke's Robotics Toolbox for DH arms);
 * the geometric Jacobian has rows ``[v; omega]`` in the base frame, for the origin of the last
   frame;
 * gravity is the vector ``arm.gravity`` (default 9.81 m/s^2 along -z of the base);
@@ -37,6 +42,7 @@ __all__ = [
     "Arm",
     "ArmTerms",
     "make_arm",
+    "make_chain",
     "fkine",
     "jacobian",
     "mass_matrix",
@@ -56,12 +62,13 @@ __all__ = [
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Arm:
-    """A serial arm with revolute joints. Every field is a pytree leaf (vmap/grad-able).
+    """A serial chain of n revolute joints. Every field is a pytree leaf (vmap/grad-able).
 
     Attributes:
-        d: (n,) DH link offsets along z, m.
-        a: (n,) DH link lengths along x, m.
-        alpha: (n,) DH link twists about x, rad.
+        placement_rotation: (n+1, 3, 3) rotations of the fixed placements P_0..P_n: P_0 from
+            the base to joint 1's frame, P_i from link i's turned frame to frame i (joint i+1's
+            frame, the end-effector frame for i = n).
+        placement_translation: (n+1, 3) translations of P_0..P_n, m.
         offset: (n,) joint angle offsets added to q, rad.
         mass: (n,) link masses, kg.
         com: (n, 3) centre of mass of each link in its own frame, m.
@@ -71,13 +78,16 @@ class Arm:
         viscous: (n,) viscous friction B at the motor, N m s/rad.
         coulomb: (n, 2) Coulomb friction at the motor, [for qd > 0, for qd < 0], N m.
         coulomb_velocity: () joint speed over which the smooth Coulomb sign saturates, rad/s.
-        qlim: (n, 2) joint limits [min, max], rad (informational; not enforced by dynamics).
+        qlim: (n, 2) joint limits [min, max], rad (+-inf: a continuous joint; informational,
+            not enforced by the dynamics).
+        velocity_limit: (n,) joint speed limits, rad/s (inf: none given; informational).
+        effort_limit: (n,) joint torque limits, N m (inf: none given; informational, e.g. for
+            :class:`~jaxbiman.hardware.Actuators`' ``torque_limit``).
         gravity: (3,) gravitational acceleration in the base frame, m/s^2.
     """
 
-    d: jax.Array
-    a: jax.Array
-    alpha: jax.Array
+    placement_rotation: jax.Array
+    placement_translation: jax.Array
     offset: jax.Array
     mass: jax.Array
     com: jax.Array
@@ -88,17 +98,24 @@ class Arm:
     coulomb: jax.Array
     coulomb_velocity: jax.Array
     qlim: jax.Array
+    velocity_limit: jax.Array
+    effort_limit: jax.Array
     gravity: jax.Array
 
     @property
     def n(self) -> int:
         """Number of joints."""
-        return self.d.shape[-1]
+        return self.mass.shape[-1]
 
     @property
     def armature(self) -> jax.Array:
         """(n,) reflected motor inertia Jm G^2 at the joint, kg m^2."""
         return self.motor_inertia * self.gear_ratio**2
+
+
+def _rot_x(alpha):
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def make_arm(
@@ -109,6 +126,73 @@ def make_arm(
     mass,
     com,
     inertia,
+    convention: str = "standard",
+    tool=None,
+    **kwargs,
+) -> Arm:
+    """Build an :class:`Arm` from a Denavit-Hartenberg table (n rows).
+
+    Args:
+        d, a, alpha: (n,) link offsets (m), lengths (m) and twists (rad). ``convention``
+            ``"standard"``: row i is frame i's ``Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``;
+            ``"modified"`` (Craig): row i is ``Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(theta_i) Tz(d_i)``.
+        mass, com, inertia: link masses (n,) kg, centres of mass (n, 3) m and inertias about
+            the centre of mass (n, 3, 3) kg m^2, each in its link's DH frame.
+        tool: optional (4, 4) fixed pose of the end-effector in the last DH frame.
+        **kwargs: the other fields of :func:`make_chain` (offset, motor_inertia, ...).
+
+    The result is the chain of :func:`make_chain`: in the standard convention its frames are
+    the DH frames, so every link's numbers are kept as given.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    if d.ndim != 1 or d.shape[0] == 0:
+        raise ValueError(f"Arm.d must be a non-empty 1-D array of link offsets, got {d.shape}")
+    n = d.shape[0]
+    a, alpha = np.asarray(a, np.float64), np.asarray(alpha, np.float64)
+    for name, x in (("a", a), ("alpha", alpha)):
+        if x.shape != (n,):
+            raise ValueError(f"Arm.{name} must have shape ({n},), got {x.shape}")
+    tool = np.eye(4) if tool is None else np.asarray(tool, np.float64)
+    if tool.shape != (4, 4):
+        raise ValueError(f"Arm tool must be a (4, 4) pose, got shape {tool.shape}")
+    com, inertia = np.asarray(com, np.float64), np.asarray(inertia, np.float64)
+    if com.shape != (n, 3) or inertia.shape != (n, 3, 3):
+        raise ValueError(f"Arm.com and Arm.inertia must have shapes ({n}, 3) and ({n}, 3, 3), "
+                         f"got {com.shape} and {inertia.shape}")
+    if convention == "standard":
+        rot = [np.eye(3)] + [_rot_x(x) for x in alpha]
+        trans = [np.zeros(3)] + [np.array([a[i], 0.0, d[i]]) for i in range(n)]
+        if not np.array_equal(tool, np.eye(4)):  # frame n is the tool: link n's numbers move
+            Rt, pt = tool[:3, :3], tool[:3, 3]
+            trans[-1] = rot[-1] @ pt + trans[-1]
+            rot[-1] = rot[-1] @ Rt
+            com, inertia = com.copy(), inertia.copy()
+            com[-1] = Rt.T @ (com[-1] - pt)
+            inertia[-1] = Rt.T @ inertia[-1] @ Rt
+        return make_chain(placement_rotation=rot, placement_translation=trans, mass=mass,
+                          com=com, inertia=inertia, **kwargs)
+    if convention == "modified":
+        # T_i = T_{i-1} Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(theta_i) Tz(d_i): frame i of the chain is
+        # joint i+1's frame Rx(alpha_i) Tx(a_i) Tz(d_{i+1}) after DH frame i, so each link's
+        # numbers move from DH frame i into it.
+        rot = [_rot_x(alpha[0])] + [_rot_x(alpha[i + 1]) for i in range(n - 1)] + [tool[:3, :3]]
+        trans = [np.array([a[i], 0.0, 0.0]) + _rot_x(alpha[i]) @ [0.0, 0.0, d[i]]
+                 for i in range(n)]
+        trans += [tool[:3, 3]]
+        com = np.stack([rot[i + 1].T @ (com[i] - trans[i + 1]) for i in range(n)])
+        inertia = np.stack([rot[i + 1].T @ inertia[i] @ rot[i + 1] for i in range(n)])
+        return make_chain(placement_rotation=rot, placement_translation=trans, mass=mass,
+                          com=com, inertia=inertia, **kwargs)
+    raise ValueError(f"Arm convention must be 'standard' or 'modified', got {convention!r}")
+
+
+def make_chain(
+    *,
+    placement_rotation,
+    placement_translation,
+    mass,
+    com,
+    inertia,
     offset=None,
     motor_inertia=None,
     gear_ratio=None,
@@ -116,33 +200,43 @@ def make_arm(
     coulomb=None,
     coulomb_velocity=0.01,
     qlim=None,
+    velocity_limit=None,
+    effort_limit=None,
     gravity=(0.0, 0.0, -9.81),
 ) -> Arm:
-    """Build and validate an :class:`Arm` (float64 numpy inputs, any array-like).
+    """Build and validate an :class:`Arm` from its fixed placements (float64, array-likes).
+
+    Args:
+        placement_rotation: (n+1, 3, 3) rotations of P_0..P_n (see :class:`Arm`).
+        placement_translation: (n+1, 3) translations of P_0..P_n, m.
+        mass, com, inertia: (n,) kg, (n, 3) m and (n, 3, 3) kg m^2, link i's in frame i.
+        the rest: the :class:`Arm` fields of the same names (defaults: no offset, armature,
+            friction or limits; gear ratio 1).
 
     Raises:
-        ValueError: naming the link and the field when a shape is wrong, a mass is negative or
-            an inertia tensor is not symmetric positive semi-definite.
+        ValueError: naming the link and the field when a shape is wrong, a placement is not a
+            rotation, a mass is negative or an inertia tensor is not symmetric positive
+            semi-definite.
     """
-    d = np.asarray(d, dtype=np.float64)
-    if d.ndim != 1 or d.shape[0] == 0:
-        raise ValueError(f"Arm.d must be a non-empty 1-D array of link offsets, got {d.shape}")
-    n = d.shape[0]
+    mass_ = np.asarray(mass, dtype=np.float64)
+    if mass_.ndim != 1 or mass_.shape[0] == 0:
+        raise ValueError(f"Arm.mass must be a non-empty 1-D array of link masses, got "
+                         f"{mass_.shape}")
+    n = mass_.shape[0]
 
-    def vec(name, x, shape, default=0.0):
+    def vec(name, x, shape, default=0.0, finite=True):
         x = np.full(shape, default, dtype=np.float64) if x is None else np.asarray(x, np.float64)
         if x.shape != shape:
             raise ValueError(f"Arm.{name} must have shape {shape}, got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"Arm.{name} must be finite, got {x}")
+        if (not np.all(np.isfinite(x))) if finite else np.any(np.isnan(x)):
+            raise ValueError(f"Arm.{name} must be {'finite' if finite else 'a number'}, got {x}")
         return x
 
     fields = dict(
-        d=vec("d", d, (n,)),
-        a=vec("a", a, (n,)),
-        alpha=vec("alpha", alpha, (n,)),
+        placement_rotation=vec("placement_rotation", placement_rotation, (n + 1, 3, 3)),
+        placement_translation=vec("placement_translation", placement_translation, (n + 1, 3)),
         offset=vec("offset", offset, (n,)),
-        mass=vec("mass", mass, (n,)),
+        mass=vec("mass", mass_, (n,)),
         com=vec("com", com, (n, 3)),
         inertia=vec("inertia", inertia, (n, 3, 3)),
         motor_inertia=vec("motor_inertia", motor_inertia, (n,)),
@@ -150,9 +244,16 @@ def make_arm(
         viscous=vec("viscous", viscous, (n,)),
         coulomb=vec("coulomb", coulomb, (n, 2)),
         coulomb_velocity=vec("coulomb_velocity", coulomb_velocity, ()),
-        qlim=vec("qlim", np.tile([-np.pi, np.pi], (n, 1)) if qlim is None else qlim, (n, 2)),
+        qlim=vec("qlim", np.tile([-np.pi, np.pi], (n, 1)) if qlim is None else qlim, (n, 2),
+                 finite=False),
+        velocity_limit=vec("velocity_limit", velocity_limit, (n,), np.inf, finite=False),
+        effort_limit=vec("effort_limit", effort_limit, (n,), np.inf, finite=False),
         gravity=vec("gravity", gravity, (3,)),
     )
+    for i, R in enumerate(fields["placement_rotation"]):
+        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0):
+            raise ValueError(f"Arm.placement_rotation {i} (P_{i}) must be a rotation matrix "
+                             f"(R^T R = I, det R = +1), got {R.tolist()}")
     for i in range(n):
         link = f"link {i + 1}"
         if fields["mass"][i] < 0:
@@ -174,6 +275,10 @@ def make_arm(
             raise ValueError(f"Arm.viscous of {link} must be >= 0, got {fields['viscous'][i]}")
         if fields["qlim"][i, 0] >= fields["qlim"][i, 1]:
             raise ValueError(f"Arm.qlim of {link} must have min < max, got {fields['qlim'][i]}")
+        for name in ("velocity_limit", "effort_limit"):
+            if fields[name][i] <= 0:
+                raise ValueError(f"Arm.{name} of {link} must be > 0 (inf: none), got "
+                                 f"{fields[name][i]}")
     if fields["coulomb_velocity"] <= 0:
         raise ValueError(
             f"Arm.coulomb_velocity must be > 0 rad/s, got {fields['coulomb_velocity']}"
@@ -201,9 +306,9 @@ def _as_vector(name: str, fn: str, x, n: int) -> jax.Array:
 def _check_arm(arm, fn: str) -> None:
     if not isinstance(arm, Arm):
         raise TypeError(f"{fn}: argument 'arm' must be a jaxbiman.Arm, got {type(arm).__name__}")
-    if arm.d.ndim != 1:
+    if arm.mass.ndim != 1:
         raise ValueError(
-            f"{fn}: argument 'arm' holds a batch of arms (d has shape {arm.d.shape}); "
+            f"{fn}: argument 'arm' holds a batch of arms (mass has shape {arm.mass.shape}); "
             "use jax.vmap over it"
         )
 
@@ -232,21 +337,21 @@ def _homogeneous(R, p):
 def _chain(arm: Arm, q):
     """Rotations (n+1, 3, 3) and origins (n+1, 3) of frames 0..n in the base frame.
 
-    T_i = T_{i-1} Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i), composed column by column.
+    T_0 = P_0, T_i = T_{i-1} Rz(q_i + offset_i) P_i, composed column by column.
     """
     dt = q.dtype
-    R = jnp.eye(3, dtype=dt)
-    p = jnp.zeros(3, dt)
+    F, t = arm.placement_rotation.astype(dt), arm.placement_translation.astype(dt)
+    R, p = F[0], t[0]
     rotations, origins = [R], [p]
-    ca, sa = jnp.cos(arm.alpha).astype(dt), jnp.sin(arm.alpha).astype(dt)
     for i in range(arm.n):  # static loop over links, unrolled at trace time
         theta = q[i] + arm.offset[i].astype(dt)
         ct, st = jnp.cos(theta), jnp.sin(theta)
         x = R[:, 0] * ct + R[:, 1] * st  # R Rz(theta)
         y = R[:, 1] * ct - R[:, 0] * st
         z = R[:, 2]
-        p = p + arm.a[i].astype(dt) * x + arm.d[i].astype(dt) * z  # Tz(d) Tx(a)
-        R = jnp.stack([x, y * ca[i] + z * sa[i], z * ca[i] - y * sa[i]], axis=1)  # Rx(alpha)
+        Fi, ti = F[i + 1], t[i + 1]
+        p = p + (x * ti[0] + y * ti[1] + z * ti[2])  # then P_i
+        R = jnp.stack([x * Fi[0, c] + y * Fi[1, c] + z * Fi[2, c] for c in range(3)], axis=1)
         rotations.append(R)
         origins.append(p)
     return jnp.stack(rotations), jnp.stack(origins)
@@ -257,7 +362,8 @@ def _frames(arm: Arm, q):
 
 
 def link_frames(arm: Arm, q) -> jax.Array:
-    """Poses of frames 0..n in the base frame, shape (n+1, 4, 4); frame 0 is the base."""
+    """Poses of frames 0..n in the base frame, shape (n+1, 4, 4); frame 0 is joint 1's frame
+    (the base for a standard-DH arm) and frame n the end-effector."""
     _check_arm(arm, "link_frames")
     q = _as_vector("q", "link_frames", q, arm.n)
     return _frames(arm, q)

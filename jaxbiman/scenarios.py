@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import adaptation, control, fields
+from . import adaptation, arms, control, fields
 from .control import Controller
 from .disturbance import Push, Vibration
 from .failure import Limits
@@ -29,13 +29,14 @@ from .hardware import Actuators, Sensors
 from .payload import Ball
 from .puma560 import QN, puma560
 from .robot import Arm
-from .trajectory import MinimumJerk
+from .trajectory import MinimumJerk, Redundancy
 from .trees import is_concrete
 
 __all__ = [
     "Scenario",
     "PAPER_SCENARIOS",
     "paper_scenario",
+    "for_arm",
     "validate",
     "scalar_fields",
     "get_path",
@@ -62,6 +63,7 @@ class Scenario:
             base sits at ``left_base + p* e_y``, so twin arms at one pose hold the ball, eq. (13).
         ball: the object, eqs. (1)-(5).
         trajectory: the leading hand's minimum-jerk path, eq. (7).
+        redundancy: how an arm with n > 6 joints resolves eqs. (11)-(12) (idle for n = 6).
         vibration: internal vibration, eqs. (24)-(25); any
             :class:`~jaxbiman.disturbance.ObjectDisturbance`.
         push: external push, eqs. (29)-(31); any :class:`~jaxbiman.disturbance.ArmDisturbance`.
@@ -84,6 +86,7 @@ class Scenario:
     hand_distance: jax.Array = param(0.48, unit="m", low=0.0, low_open=True)
     ball: Ball = _part(Ball)
     trajectory: MinimumJerk = _part(MinimumJerk)
+    redundancy: Redundancy = _part(Redundancy)
     vibration: Vibration = _part(Vibration)
     push: Push = _part(Push)
     controller: Controller = _part(Controller)
@@ -337,10 +340,14 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
     ``base`` (default ``Scenario()``) supplies everything the study does not set: the arm, the
     ball, the trajectory, the limits and the timing (e.g. a scenario read from a file); the
     study sets the controller, the push and the vibration.
+
+    ``arm`` among the overrides may name a shipped arm (``"panda"``, ``"ur5"``,
+    :data:`jaxbiman.arms.ARMS`): the study is then mapped onto it by :func:`for_arm`.
     """
     if name not in PAPER_SCENARIOS:
         raise ValueError(f"paper_scenario: name must be one of {PAPER_SCENARIOS}, got {name!r}")
     form = overrides.pop("law_form", "per_step")
+    arm_name = overrides.pop("arm") if isinstance(overrides.get("arm"), str) else None
     if form not in adaptation.FORMS:
         raise ValueError(
             f"paper_scenario: law_form must be one of {adaptation.FORMS}, got {form!r}"
@@ -356,9 +363,44 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
         raise ValueError(f"paper_scenario: base must be a Scenario, got {type(base).__name__}")
     sc = dataclasses.replace(base if base is not None else Scenario(), controller=ctrl,
                              push=push, vibration=Vibration(10.0, 50.0))
+    if arm_name is not None:
+        sc = for_arm(sc, arm_name)
     sc = sc.replace(**overrides) if overrides else sc
     validate(sc)
     return sc
+
+
+def for_arm(sc: Scenario, arm, scale_disturbances: bool = True) -> Scenario:
+    """A PUMA 560 scenario ``sc`` moved onto another shipped arm (a name or an
+    :class:`~jaxbiman.arms.ArmSpec`), by the rules of :mod:`jaxbiman.arms`.
+
+    * the arm, and both arms' start posture ``q0`` = the spec's nominal posture;
+    * every joint-sized number (the margin L, the joint law's gains and Gamma, the push's
+      Gamma, any actuator limits) re-indexed by the spec's ``role``: joint j takes the value of
+      PUMA joint ``role[j]`` (:func:`jaxbiman.fields.take`);
+    * the push acts at the spec's ``elbow_frame``;
+    * with ``scale_disturbances``, every force of the vibration and the push (the fields in N)
+      times ``payload / 2.5 kg``, the PUMA 560's payload.
+
+    The ball, the path, the hand distance and the task-space gains are kept.
+    """
+    spec = arms.get(arm) if isinstance(arm, str) else arm
+    if sc.arm.n != 6:
+        raise ValueError(f"for_arm maps a PUMA 560 (6-joint) scenario onto another arm; "
+                         f"Scenario.arm has {sc.arm.n} joints")
+    out = fields.take(sc, "n", spec.role)
+    posture = jnp.asarray(spec.posture, jnp.result_type(sc.q0))
+    push = out.push
+    if "elbow_frame" in {f.name for f in dataclasses.fields(push)}:
+        push = dataclasses.replace(push, elbow_frame=spec.elbow_frame)
+    out = dataclasses.replace(out, arm=spec.build(), q0=jnp.stack([posture, posture]),
+                              push=push)
+    if scale_disturbances:
+        factor = spec.payload / arms.REFERENCE_PAYLOAD
+        out = dataclasses.replace(out, vibration=fields.scale(out.vibration, "N", factor),
+                                  push=fields.scale(out.push, "N", factor))
+    validate(out)
+    return out
 
 
 # --------------------------------------------------------------------------- validation
@@ -375,8 +417,9 @@ def _require_shape(name, x, shape):
 
 
 def _validate_arm(arm: Arm):
-    n = arm.d.shape[-1]
-    for name, shape in [("d", (n,)), ("a", (n,)), ("alpha", (n,)), ("offset", (n,)),
+    n = arm.mass.shape[-1]
+    for name, shape in [("placement_rotation", (n + 1, 3, 3)),
+                        ("placement_translation", (n + 1, 3)), ("offset", (n,)),
                         ("mass", (n,)), ("com", (n, 3)), ("inertia", (n, 3, 3)),
                         ("gravity", (3,))]:
         _require_shape(f"Scenario.arm.{name}", getattr(arm, name), shape)
@@ -466,7 +509,7 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
                          f"shape {np.shape(sc.arm.coulomb_velocity)}; for many values use "
                          f"run_sweep or jax.vmap")
     _validate_arm(sc.arm)
-    fields.check(sc, "Scenario", {"n": sc.arm.d.shape[-1]}, batched)
+    fields.check(sc, "Scenario", {"n": sc.arm.n}, batched)
     if not traced(sc.ball.radius, sc.hand_distance) and np.any(
             _values(sc.hand_distance) >= 2 * _values(sc.ball.radius)):
         p, two_r = np.broadcast_arrays(_values(sc.hand_distance), 2 * _values(sc.ball.radius))

@@ -196,8 +196,9 @@ def references(sc: Scenario, su: _Setup, q_pred, t) -> Reference:
     step, eqs. (11)-(12)."""
     eye = jnp.eye(3, dtype=q_pred.dtype)
     q_next, joint = jax.vmap(
-        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None)
-    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, sc.control_dt, q_pred, t)
+        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None, None, 0)
+    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, sc.control_dt, q_pred, t, sc.redundancy,
+      jnp.asarray(sc.q0, q_pred.dtype))
     x, v, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(sc.trajectory,
                                                                             su.x0, t)
     return Reference(x, jnp.concatenate([v, jnp.zeros_like(v)], axis=-1), su.R0, joint, q_next)

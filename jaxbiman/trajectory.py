@@ -23,6 +23,9 @@ from .linalg import cho_solve, cholesky, mtv
 
 __all__ = [
     "MinimumJerk",
+    "Redundancy",
+    "check_joints",
+    "redundant_solvers",
     "JointReference",
     "PROFILES",
     "minimum_jerk",
@@ -52,6 +55,60 @@ class MinimumJerk:
                                     high_open=True, shape=(3,),
                                     factory=lambda: jnp.array([0.0, -0.2, 0.0]))
     profile: str = choice("out_and_back", PROFILES)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Redundancy:
+    """How an arm with more joints than the task's 6 resolves eqs. (11)-(12); idle for n = 6.
+
+    The rates are the gradient-projection solution (Liegeois 1977; Nakamura, *Advanced
+    Robotics: Redundancy and Optimization*, 1991) with a damped pseudo-inverse::
+
+        J# = J^T (J J^T + damping^2 I)^-1,   N = I - J# J,
+        qd* = J# Xd* + N gain (q0 - q*),     qdd* = J# (Xdd* - Jdot qd*) - N gain qd*,
+
+    so the hand follows the path while the self-motion pulls the joints back towards the start
+    posture q0 (the minimum of gain |q - q0|^2 / 2), and ``N`` keeps that pull out of the hand's
+    motion. ``damping = 0`` is the Moore-Penrose pseudo-inverse. For n = 6 both engines use the
+    paper's J^-1 (N = 0), unchanged.
+
+    Attributes:
+        gain: () posture gain, 1/s.
+        damping: () damping of the pseudo-inverse, in the units of J (m for the linear rows).
+    """
+
+    gain: jax.Array = param(1.0, unit="1/s", low=0.0)
+    damping: jax.Array = param(0.0, unit="m", low=0.0)
+
+
+def check_joints(n: int) -> None:
+    """Refuse an arm that cannot follow a 6-D hand pose (n < 6), at trace time."""
+    if n < 6:
+        raise ValueError(f"the joint reference of eqs. (11)-(12) needs an arm with at least 6 "
+                         f"joints to follow a 6-D hand pose, got n = {n}")
+
+
+def redundant_solvers(J, gram_solve, redundancy: Redundancy, mtv_, mv_):
+    """``(solve, project)`` of :class:`Redundancy` for an arm with n > 6, in either engine's
+    algebra: ``solve(x) = J# x`` (6,) -> (n,) and ``project(v) = N gain v`` (n,) -> (n,).
+
+    Args:
+        J: (6, n) Jacobian at q* (rows indexable, each row's entries iterable).
+        gram_solve: ``(A, b) -> A^-1 b`` for the (6, 6) SPD ``A`` given as nested lists.
+        mtv_, mv_: J^T x and J x in the engine's algebra.
+    """
+    lam2 = redundancy.damping**2
+    gram = [[_dot(J[r], J[c]) + (lam2 if r == c else 0.0) for c in range(6)] for r in range(6)]
+    solve = lambda x: mtv_(J, gram_solve(gram, x))  # J^T (J J^T + lambda^2 I)^-1 x
+    return solve, lambda v: (lambda z: z - solve(mv_(J, z)))(redundancy.gain * v)  # N gain v
+
+
+def _dot(u, w):
+    out = u[0] * w[0]
+    for a, b in zip(u[1:], w[1:], strict=True):
+        out = out + a * b
+    return out
 
 
 def minimum_jerk(s):
@@ -104,7 +161,8 @@ class JointReference(NamedTuple):
     qdd: jax.Array
 
 
-def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pred, t):
+def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pred, t,
+                         redundancy: Redundancy | None = None, posture=None):
     """One step of the joint reference at time t s, eqs. (11)-(12).
 
     Args:
@@ -112,6 +170,8 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
         start: ``(p0 (3,), R0 (3, 3))``, the hand's initial pose in the base frame.
         traj: the task path; dt: control period, s.
         q_pred: (n,) q* predicted for time t by the previous step (q0 at t = 0).
+        redundancy, posture: for n > 6, the :class:`Redundancy` gains (default ones) and the
+            (n,) posture its self-motion holds (default ``q_pred``), rad.
 
     Returns:
         ``(q_pred_next, JointReference(q, qd, qdd))`` with (n,) rows at time t.
@@ -120,7 +180,8 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     and each step removes the integration drift with one Newton step on the pose error (closed-loop
     inverse kinematics), so fkine(q*) follows X* to round-off. qdd* = J^-1 (Xddot* - Jdot qd*).
     Built from the reference alone (J at q*, PAPER_NOTES 9): one kinematic pass and one Cholesky
-    factorisation per step.
+    factorisation per step. For n > 6, J^-1 is :class:`Redundancy`'s J# plus its null-space
+    posture term.
     """
     dtype = q_pred.dtype
     p0, R0 = start
@@ -132,28 +193,43 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     J = robot.point_jacobian(frames, p_ee, arm.n)
     pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee,
                                 -robot.rotation_error(frames[-1, :3, :3], R0)])
-    # J^-1 through the normal equations J^T J (SPD; cond(J) is ~8 along the paper's path)
-    factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
-    solve = lambda x: cho_solve(factor, mtv(J, x))
+    check_joints(arm.n)
+    null = None
+    if arm.n == 6:  # J^-1 through the normal equations J^T J (SPD; cond(J) ~ 8 on the path)
+        factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
+        solve = lambda x: cho_solve(factor, mtv(J, x))
+    else:
+        gram_solve = lambda A, b: cho_solve(cholesky(jnp.stack([jnp.stack(r) for r in A])), b)
+        solve, project = redundant_solvers(J, gram_solve, Redundancy() if redundancy is None
+                                           else redundancy, mtv, lambda A, x: A @ x)
+        null = (project, q_pred if posture is None else posture)
     return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),
                           pose_err, jnp.concatenate([Rb.T @ v, zeros]),
-                          jnp.concatenate([Rb.T @ a, zeros]), dt)
+                          jnp.concatenate([Rb.T @ a, zeros]), dt, null)
 
 
-def resolved_rates(q_pred, solve, jdot_times, pose_err, xd, xdd, dt):
+def resolved_rates(q_pred, solve, jdot_times, pose_err, xd, xdd, dt, null=None):
     """The joint reference step of eqs. (11)-(12) given the engine's J^-1 (``solve``, (6,) ->
     (n,)) and Jdot w (``jdot_times``, (n,) -> (6,)) at q_pred; pose_err, xd, xdd (6,).
+    ``null``: for a redundant arm, ``(project, q0)`` with ``project`` of
+    :func:`redundant_solvers`.
 
     Returns ``(q_pred_next, JointReference(q, qd, qdd))``; both engines run it."""
     q = q_pred + solve(pose_err)  # Newton correction of the drift
     qd = solve(xd)  # eq. (11)
+    if null is not None:
+        project, posture = null
+        qd = qd + project(posture - q)  # self-motion towards the posture
     qdd = solve(xdd - jdot_times(qd))  # eq. (12)
+    if null is not None:
+        qdd = qdd - project(qd)
     return q + dt * qd + 0.5 * dt**2 * qdd, JointReference(q, qd, qdd)
 
 
-def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int) -> JointReference:
+def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int,
+                    redundancy: Redundancy | None = None) -> JointReference:
     """Joint reference from qd* = J^-1(q*) Xdot*(t), q* = integral of qd*, eqs. (11)-(12),
-    by :func:`joint_reference_step` inside ``lax.scan``.
+    by :func:`joint_reference_step` inside ``lax.scan`` (a redundant arm's posture is q0).
 
     Returns:
         :class:`JointReference` of (n_steps, n) arrays sampled at t_k = k dt.
@@ -163,6 +239,7 @@ def joint_reference(arm, base_rotation, q0, traj: MinimumJerk, dt, n_steps: int)
     start = (terms0.origins[-1], terms0.rotations[-1])
 
     def step(q_pred, k):
-        return joint_reference_step(arm, base_rotation, start, traj, dt, q_pred, k * dt)
+        return joint_reference_step(arm, base_rotation, start, traj, dt, q_pred, k * dt,
+                                    redundancy, q0)
 
     return jax.lax.scan(step, jnp.asarray(q0, dtype), jnp.arange(n_steps, dtype=dtype))[1]

@@ -23,16 +23,25 @@ def rel(a, b):
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
 
-@pytest.fixture(scope="module")
-def states():
+def _states(n):
     rng = np.random.default_rng(7)
-    return [(rng.uniform(-np.pi, np.pi, 6), rng.uniform(-2, 2, 6), rng.uniform(-2, 2, 6))
+    return [(rng.uniform(-np.pi, np.pi, n), rng.uniform(-2, 2, n), rng.uniform(-2, 2, n))
             for _ in range(5)]
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["no_friction", "friction"])
+@pytest.fixture(scope="module")
+def states():
+    return _states(6)
+
+
+ARMS = {"no_friction": lambda: jb.puma560(), "friction": lambda: jb.puma560(friction=True),
+        "panda": jb.panda, "ur5": jb.ur5}
+
+
+@pytest.fixture(scope="module", params=list(ARMS))
 def arm(request):
-    return jb.puma560(friction=request.param)
+    """The PUMA 560 (with and without friction) and the shipped URDF arms (7 and 6 joints)."""
+    return ARMS[request.param]()
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +73,8 @@ def fast_terms():
     return terms
 
 
-def test_arm_kernels_equal_the_reference(arm, states, fast_terms):
-    for q, qd, w in states:
+def test_arm_kernels_equal_the_reference(arm, fast_terms):
+    for q, qd, w in _states(arm.n):
         f = fast_terms(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w))
         frames = robot.link_frames(arm, q)
         ref = robot.arm_terms(arm, q)
@@ -241,8 +250,9 @@ LEAF_STEPS = 40
 #: not in the dynamics) and the failure limits (thresholds not reached; their margins do not
 #: bind, the drop margin being the smallest). The ball radius moves the log's margin column
 #: (Log.margin, the drop margin) though the ball is not dropped.
-IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".limits.max_joint_speed",
-               ".limits.max_position_error"}
+IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".arm.velocity_limit",
+               ".arm.effort_limit", ".limits.max_joint_speed", ".limits.max_position_error",
+               ".redundancy.gain", ".redundancy.damping"}
 
 
 

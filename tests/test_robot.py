@@ -27,6 +27,10 @@ import pytest
 import jaxbiman as jb
 
 N = 6
+# The PUMA 560's standard-DH rows (Corke's model), kept here so that the own derivation below
+# does not read them back from the library's chain representation.
+PUMA_DH = dict(d=[0.6718, 0.0, 0.15005, 0.4318, 0.0, 0.0], a=[0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0],
+               alpha=[np.pi / 2, 0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, 0.0])
 DATA = Path(__file__).parent / "data" / "rtb_puma560_reference.json"
 
 
@@ -118,9 +122,9 @@ def own_link_poses(arm, q):
         T = (
             T
             @ _rot_z(q[i] + arm.offset[i])
-            @ _trans(0.0, 0.0, arm.d[i])
-            @ _trans(arm.a[i], 0.0, 0.0)
-            @ _rot_x(arm.alpha[i])
+            @ _trans(0.0, 0.0, PUMA_DH["d"][i])
+            @ _trans(PUMA_DH["a"][i], 0.0, 0.0)
+            @ _rot_x(PUMA_DH["alpha"][i])
         )
         out.append(T)
     return jnp.stack(out)
@@ -194,6 +198,7 @@ def rnea_numpy(arm, q, qd, qdd):
     of frame i-1), projected on the joint axis.
     """
     p = {f.name: np.asarray(getattr(arm, f.name), np.float64) for f in dataclasses.fields(arm)}
+    p.update({k: np.asarray(v, np.float64) for k, v in PUMA_DH.items()})  # the DH rows
     z0 = np.array([0.0, 0.0, 1.0])
 
     def rz(t):
@@ -621,8 +626,9 @@ def test_integer_q_is_promoted(arm):
 
 
 def _puma_kwargs(arm):
-    keys = ["d", "a", "alpha", "mass", "com", "inertia", "offset", "motor_inertia", "gear_ratio"]
-    return {k: np.array(getattr(arm, k)) for k in keys}
+    keys = ["mass", "com", "inertia", "offset", "motor_inertia", "gear_ratio"]
+    return {**{k: np.array(getattr(arm, k)) for k in keys},
+            **{k: np.array(v) for k, v in PUMA_DH.items()}}
 
 
 def test_make_arm_round_trip(arm):
@@ -654,7 +660,7 @@ def test_make_arm_indefinite_inertia_names_link_and_inertia(arm):
 
 def test_non_arm_and_batched_arm_rejected(arm):
     with pytest.raises(TypeError, match="'arm'"):
-        jb.fkine({"d": arm.d}, np.zeros(N))
+        jb.fkine({"mass": arm.mass}, np.zeros(N))
     two = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), arm)
     with pytest.raises(ValueError, match="vmap"):
         jb.mass_matrix(two, np.zeros(N))

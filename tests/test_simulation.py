@@ -237,8 +237,8 @@ def test_rollout_validates_a_replaced_scenario():
 def test_non_finite_and_numpy_integer_overrides():
     with pytest.raises(ValueError, match="trajectory.displacement"):
         paper_scenario("task_space", trajectory__displacement=jnp.array([0.0, jnp.nan, 0.0]))
-    with pytest.raises(ValueError, match="arm.d"):
-        paper_scenario("task_space", arm__d=jnp.full(6, jnp.inf))
+    with pytest.raises(ValueError, match="arm.placement_translation"):
+        paper_scenario("task_space", arm__placement_translation=jnp.full((7, 3), jnp.inf))
     sc = paper_scenario("task_space", n_steps=np.int64(100))
     assert sc.n_steps == 100 and isinstance(sc.n_steps, int)
 

@@ -24,20 +24,19 @@ def import_pinocchio():
     return pinocchio
 
 
-def dh_placement(pin, d, a, alpha):
-    """SE3 of Tz(d) Tx(a) Rx(alpha)."""
-    c, s = np.cos(alpha), np.sin(alpha)
-    R = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    return pin.SE3(R, np.array([a, 0.0, d]))
+def placement(pin, arm, i):
+    """SE3 of the arm's fixed placement P_i (:class:`~jaxbiman.robot.Arm`)."""
+    return pin.SE3(np.asarray(arm.placement_rotation[i], np.float64),
+                   np.asarray(arm.placement_translation[i], np.float64))
 
 
 def build_pinocchio_model(arm=None):
-    """A Pinocchio model of a standard-DH :class:`~jaxbiman.robot.Arm` (default: PUMA 560).
+    """A Pinocchio model of an :class:`~jaxbiman.robot.Arm` (default: PUMA 560).
 
-    Joint i is a revolute-z joint at frame i-1 (turned by the DH offset); the link frame i is
-    ``Tz(d_i) Tx(a_i) Rx(alpha_i)`` after it, which places the body inertia (given about the COM
-    in link frame i) and the next joint. Armature ``Jm G^2`` goes to ``model.armature``; friction
-    is not modelled.
+    Joint i is a revolute-z joint at frame i-1 (turned by the offset); frame i is the placement
+    P_i after it, which places the body inertia (given about the COM in frame i) and the next
+    joint (for a standard-DH arm, P_i = Tz(d_i) Tx(a_i) Rx(alpha_i)). Armature ``Jm G^2`` goes
+    to ``model.armature``; friction is not modelled.
 
     Returns:
         ``(model, info)``; info says whether crba and aba include the armature (checked here) so
@@ -50,18 +49,17 @@ def build_pinocchio_model(arm=None):
     if pin is None:
         raise ImportError(PIN_MISSING)
     arm = puma560() if arm is None else arm
-    d, a, alpha, offset = (np.asarray(getattr(arm, k), np.float64)
-                           for k in ("d", "a", "alpha", "offset"))
+    offset = np.asarray(arm.offset, np.float64)
     mass, com, inertia = (np.asarray(getattr(arm, k), np.float64)
                           for k in ("mass", "com", "inertia"))
     model = pin.Model()
     model.name = "puma560_dh"
-    parent, prev = 0, pin.SE3.Identity()
+    parent, prev = 0, placement(pin, arm, 0)
     for i in range(arm.n):
         c, s = np.cos(offset[i]), np.sin(offset[i])
         rz = pin.SE3(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
         jid = model.addJoint(parent, pin.JointModelRZ(), prev * rz, f"joint{i + 1}")
-        link = dh_placement(pin, d[i], a[i], alpha[i])
+        link = placement(pin, arm, i + 1)
         model.appendBodyToJoint(jid, pin.Inertia(mass[i], com[i], inertia[i]), link)
         parent, prev = jid, link
     model.armature = np.asarray(arm.armature, np.float64)

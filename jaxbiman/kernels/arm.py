@@ -1,6 +1,7 @@
 """One serial arm on tuples of scalars: the fast counterparts of :mod:`jaxbiman.robot`.
 
-Same conventions as the reference (standard DH, base frame, Jacobian rows [v; omega]). The mass
+Same conventions as the reference (a chain of fixed placements and z-axis joints, base frame,
+Jacobian rows [v; omega]), for any number of joints. The mass
 matrix comes from the composite-rigid-body algorithm and the velocity product from the recursive
 Newton-Euler algorithm with zero acceleration and no gravity (as in Pinocchio's ``crba`` and
 ``rnea``), both in the base frame with spatial vectors about the base origin: O(n) and
@@ -9,7 +10,7 @@ O(n^2) work instead of the reference's link-Jacobian sums.
 =========================  ==================================================================
 kernel                     equals (reference in :mod:`jaxbiman.robot`)
 =========================  ==================================================================
-:func:`constants`          the DH rows and link parameters of :class:`~jaxbiman.robot.Arm`
+:func:`constants`          the placements and link parameters of :class:`~jaxbiman.robot.Arm`
 :func:`chain`              ``link_frames`` (rotations and origins of frames 0..n)
 :func:`ee_jacobian`        ``jacobian``
 :func:`point_jacobian`     ``ArmTerms.point_jacobian``
@@ -39,10 +40,8 @@ class ArmConstants(NamedTuple):
     """Configuration-independent numbers of an arm, as tuples (n entries each)."""
 
     n: int
-    cos_alpha: tuple
-    sin_alpha: tuple
-    a: tuple
-    d: tuple
+    placement_rotation: tuple  # n+1 x rows (3 x 3)
+    placement_translation: tuple  # n+1 x (3,)
     offset: tuple
     mass: tuple
     com: tuple  # n x (3,) link frame
@@ -58,10 +57,10 @@ class ArmConstants(NamedTuple):
 def constants(arm, dtype) -> ArmConstants:
     """Unstack a :class:`~jaxbiman.robot.Arm` (cast to ``dtype``) into :class:`ArmConstants`."""
     c = lambda x: split(jnp.asarray(x).astype(dtype))
-    alpha = jnp.asarray(arm.alpha).astype(dtype)
     return ArmConstants(
-        n=arm.n, cos_alpha=split(jnp.cos(alpha)), sin_alpha=split(jnp.sin(alpha)), a=c(arm.a),
-        d=c(arm.d), offset=c(arm.offset), mass=c(arm.mass), com=c(arm.com),
+        n=arm.n, placement_rotation=c(arm.placement_rotation),
+        placement_translation=c(arm.placement_translation), offset=c(arm.offset),
+        mass=c(arm.mass), com=c(arm.com),
         inertia=c(arm.inertia), armature=c(arm.armature), gear=c(arm.gear_ratio),
         viscous=c(arm.viscous), coulomb=c(arm.coulomb),
         coulomb_velocity=jnp.asarray(arm.coulomb_velocity).astype(dtype),
@@ -81,25 +80,26 @@ class Chain(NamedTuple):
 
 
 def chain(k: ArmConstants, q, cut=identity) -> Chain:
-    """Standard DH chain T_i = T_{i-1} Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i);
-    q a tuple of n angles (rad). Same arithmetic as ``robot.link_frames``.
+    """The chain T_0 = P_0, T_i = T_{i-1} Rz(q_i + offset_i) P_i; q a tuple of n angles (rad).
+    Same arithmetic as ``robot.link_frames``.
 
     ``cut`` (identity by default) is applied to the joint sines and cosines and to each frame:
     the engine passes a fusion barrier (:func:`jaxbiman.kernels.xla.cut`)."""
-    one, zero = jnp.ones_like(q[0]), jnp.zeros_like(q[0])
     theta = tuple(q[i] + k.offset[i] for i in range(k.n))
     trig = cut((tuple(jnp.cos(x) for x in theta), tuple(jnp.sin(x) for x in theta)))
-    R = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
-    p = (zero, zero, zero)
+    F, t = k.placement_rotation, k.placement_translation
+    R = tuple(tuple(F[0][r][c] for r in range(3)) for c in range(3))  # columns of P_0
+    p = t[0]
     rotations, origins = [R], [p]
     for i in range(k.n):
         ct, st = trig[0][i], trig[1][i]
         x = add(scale(ct, R[0]), scale(st, R[1]))  # R Rz(theta)
         y = sub(scale(ct, R[1]), scale(st, R[0]))
         z = R[2]
-        p = add(p, add(scale(k.a[i], x), scale(k.d[i], z)))  # Tz(d) Tx(a)
-        ca, sa = k.cos_alpha[i], k.sin_alpha[i]
-        R = (x, add(scale(ca, y), scale(sa, z)), sub(scale(ca, z), scale(sa, y)))  # Rx(alpha)
+        Fi, ti = F[i + 1], t[i + 1]
+        p = add(p, add(add(scale(ti[0], x), scale(ti[1], y)), scale(ti[2], z)))  # then P_i
+        R = tuple(add(add(scale(Fi[0][c], x), scale(Fi[1][c], y)), scale(Fi[2][c], z))
+                  for c in range(3))
         R, p = cut((R, p))  # per link: each frame is computed once, not once per consumer
         rotations.append(R)
         origins.append(p)

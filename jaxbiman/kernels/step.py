@@ -62,6 +62,8 @@ class Prepared(NamedTuple):
     push: object  # ArmDisturbance
     limits: object  # failure.Limits
     trajectory: object  # MinimumJerk
+    redundancy: object  # trajectory.Redundancy
+    posture: Vec  # 2 x (n,) the start posture q0 (a redundant arm's self-motion target)
     sensors: object  # hardware.Sensors or None
     actuators: object  # hardware.Actuators or None
     substeps: int
@@ -81,6 +83,7 @@ def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
         axis=split(axis), dt=jnp.asarray(sc.control_dt).astype(dtype),
         controller=lay(sc.controller), ball=lay(sc.ball), vibration=lay(sc.vibration),
         push=lay(sc.push), limits=lay(sc.limits), trajectory=lay(sc.trajectory),
+        redundancy=lay(sc.redundancy), posture=split(jnp.asarray(sc.q0).astype(dtype)),
         sensors=lay(sc.sensors), actuators=lay(sc.actuators), substeps=sc.substeps)
 
 
@@ -160,12 +163,20 @@ def _joint_reference(p: Prepared, i, q_pred, path, zero, c):
     J = _rows(K.ee_jacobian(ch))
     rot_err = vec(K.rotation_error(ch.rotations[-1], p.R0[i]))
     pose_err = concat(p.p0[i] + p_ref - vec(ch.origins[-1]), -rot_err)
-    cols = [[row[j] for row in J] for j in range(p.arm.n)]
-    factor = c(cholesky(c(tuple(tuple(dot(u, w) for w in cols) for u in cols))))  # J^T J
-    solve = lambda x: Vec(cho_solve(factor, tuple(mtv(J, x)), c))
+    trajectory.check_joints(p.arm.n)
+    null = None
+    if p.arm.n == 6:
+        cols = [[row[j] for row in J] for j in range(p.arm.n)]
+        factor = c(cholesky(c(tuple(tuple(dot(u, w) for w in cols) for u in cols))))  # J^T J
+        solve = lambda x: Vec(cho_solve(factor, tuple(mtv(J, x)), c))
+    else:  # J# and the null-space posture term of trajectory.Redundancy
+        gram_solve = lambda A, b: Vec(cho_solve(c(cholesky(c(tuple(map(tuple, A))))),
+                                                tuple(b), c))
+        solve, project = trajectory.redundant_solvers(J, gram_solve, p.redundancy, mtv, mv)
+        null = (project, p.posture[i])
     jdot = lambda w: vec(K.jacobian_rate_times(ch, tuple(w)))
     return trajectory.resolved_rates(q_pred, solve, jdot, pose_err, concat(v, zero),
-                                     concat(a, zero), p.dt)
+                                     concat(a, zero), p.dt, null)
 
 
 class Reference(NamedTuple):
