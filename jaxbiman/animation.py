@@ -24,13 +24,14 @@ _ARM_COLOURS = ("tab:blue", "tab:red")
 
 
 def joint_positions(log, arm: robot.Arm, rows=None) -> np.ndarray:
-    """World positions of each arm's joint origins, base to hand: (R, 2, n + 1, 3) m at the
-    log rows ``rows`` (default all). Each base is the logged hand position at row 0 less the
-    hand's forward kinematics there (the bases do not move)."""
+    """World positions of each arm's base and joint origins, base to hand: (R, 2, n + 2, 3) m
+    at the log rows ``rows`` (default all). Each base is the logged hand position at row 0 less
+    the hand's forward kinematics there (the bases do not move)."""
     q = np.asarray(log.q)
     rows = np.arange(q.shape[0]) if rows is None else np.asarray(rows)
     frames = jax.vmap(jax.vmap(lambda qi: robot.link_frames(arm, qi)))
     local = np.asarray(frames(q[rows]))[..., :3, 3]  # (R, 2, n + 1, 3), base frames
+    local = np.concatenate([np.zeros_like(local[..., :1, :]), local], axis=-2)  # the base
     hand0 = np.asarray(jax.vmap(lambda qi: robot.fkine(arm, qi))(q[0]))[:, :3, 3]
     bases = np.asarray(log.x)[0] - hand0  # (2, 3)
     return local + bases[None, :, None, :]

@@ -575,7 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", default=None, metavar="FILE",
                    help="also write results as JSON (default: no file)")
     b.add_argument("--section", action="append", default=None, choices=[
-        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust"],
+        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust", "arms"],
         help="run only this section (repeatable; default: all)")
     b.set_defaults(func=_bench, parser=b)
     return p

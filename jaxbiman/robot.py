@@ -56,6 +56,7 @@ __all__ = [
     "jacobian_rate_times",
     "rotation_error",
     "point_jacobian",
+    "inverse_kinematics",
 ]
 
 
@@ -646,3 +647,28 @@ def arm_terms(arm: Arm, q) -> ArmTerms:
     M, G = _mass_and_gravity(arm, links)
     return ArmTerms(rotations=R, origins=p, jacobian=_ee_jacobian(R, p), mass=M, gravity=G,
                     links=links)
+
+
+def inverse_kinematics(arm: Arm, pose, q_nominal, iterations: int = 60, damping: float = 1e-6):
+    """Joint angles (n,) that put the end effector at ``pose`` (4, 4), near ``q_nominal`` (n,).
+
+    The rule: damped Newton steps from ``q_nominal``,
+    ``q += J# e + (I - J# J)(q_nominal - q)`` with ``J# = J^T (J J^T + damping^2 I)^-1`` and
+    ``e`` the pose error [position (m); rotation vector (rad)], so the solution is the branch
+    reached from the nominal posture and, for n > 6, the self-motion stays at the nominal posture
+    where the task allows (the null-space step of the least-distance solution). A fixed number of
+    iterations (jit- and vmap-able); check the residual ``fkine(q) - pose`` for unreachable poses.
+    """
+    _check_arm(arm, "inverse_kinematics")
+    q_nominal = _as_vector("q_nominal", "inverse_kinematics", q_nominal, arm.n)
+    pose = jnp.asarray(pose, q_nominal.dtype)
+    eye6, eye_n = jnp.eye(6, dtype=q_nominal.dtype), jnp.eye(arm.n, dtype=q_nominal.dtype)
+
+    def step(_, q):
+        R, p = _chain(arm, q)
+        J = _ee_jacobian(R, p)
+        e = jnp.concatenate([pose[:3, 3] - p[-1], -rotation_error(R[-1], pose[:3, :3])])
+        pinv = J.T @ jnp.linalg.solve(J @ J.T + damping**2 * eye6, eye6)
+        return q + pinv @ e + (eye_n - pinv @ J) @ (q_nominal - q)
+
+    return jax.lax.fori_loop(0, iterations, step, q_nominal)

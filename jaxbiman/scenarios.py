@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import adaptation, arms, control, fields
+from . import adaptation, arms, control, fields, robot
 from .control import Controller
 from .disturbance import Push, Vibration
 from .failure import Limits
@@ -370,11 +370,14 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
     return sc
 
 
-def for_arm(sc: Scenario, arm, scale_disturbances: bool = True) -> Scenario:
+def for_arm(sc: Scenario, arm, scale_disturbances: bool = True, hand_position=None) -> Scenario:
     """A PUMA 560 scenario ``sc`` moved onto another shipped arm (a name or an
     :class:`~jaxbiman.arms.ArmSpec`), by the rules of :mod:`jaxbiman.arms`.
 
-    * the arm, and both arms' start posture ``q0`` = the spec's nominal posture;
+    * the arm, and both arms' start posture ``q0``: the spec's nominal posture, or with
+      ``hand_position`` ((3,) m, base frame) the posture that puts the hand there with the
+      nominal hand orientation, by :func:`jaxbiman.robot.inverse_kinematics` from the nominal
+      posture (the solution nearest to it; refused if the residual exceeds 1e-9 m);
     * every joint-sized number (the margin L, the joint law's gains and Gamma, the push's
       Gamma, any actuator limits) re-indexed by the spec's ``role``: joint j takes the value of
       PUMA joint ``role[j]`` (:func:`jaxbiman.fields.take`);
@@ -393,8 +396,17 @@ def for_arm(sc: Scenario, arm, scale_disturbances: bool = True) -> Scenario:
     push = out.push
     if "elbow_frame" in {f.name for f in dataclasses.fields(push)}:
         push = dataclasses.replace(push, elbow_frame=spec.elbow_frame)
-    out = dataclasses.replace(out, arm=spec.build(), q0=jnp.stack([posture, posture]),
-                              push=push)
+    new_arm = spec.build()
+    if hand_position is not None:
+        pose = np.array(robot.fkine(new_arm, posture))
+        pose[:3, 3] = np.asarray(hand_position, float)
+        posture = robot.inverse_kinematics(new_arm, pose, posture)
+        miss = float(jnp.max(jnp.abs(robot.fkine(new_arm, posture) - pose)))
+        if not miss < 1e-9:
+            raise ValueError(f"for_arm: hand_position {np.asarray(hand_position).tolist()} m is "
+                             f"out of the {spec.name}'s reach from its nominal posture (pose "
+                             f"residual {miss:.3g})")
+    out = dataclasses.replace(out, arm=new_arm, q0=jnp.stack([posture, posture]), push=push)
     if scale_disturbances:
         factor = spec.payload / arms.REFERENCE_PAYLOAD
         out = dataclasses.replace(out, vibration=fields.scale(out.vibration, "N", factor),

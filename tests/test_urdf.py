@@ -321,3 +321,41 @@ def test_the_paper_on_other_arms_maps_joints_by_role():
         com=np.zeros((5, 3)), inertia=np.stack([np.eye(3)] * 5)))
     with pytest.raises(ValueError, match="at least 6 joints"):
         jb.rollout(five)
+
+
+def test_both_engines_run_two_pandas_alike():
+    """The 7-joint pair through both engines (redundant joint reference, the proximal-joint law
+    on joints 1-3, the push at the elbow frame 3): every log field equal to 1e-9."""
+    sc = jb.paper_scenario("hybrid_external", arm="panda", n_steps=40,
+                           push__point="elbow", push__frequency=5.0)
+    logs = {eng: jax.jit(lambda s, eng=eng: jb.rollout(s, engine=eng))(sc)
+            for eng in ("fast", "reference")}
+    for field in logs["reference"]._fields:
+        np.testing.assert_allclose(np.asarray(getattr(logs["fast"], field), float),
+                                   np.asarray(getattr(logs["reference"], field), float),
+                                   rtol=1e-9, atol=1e-12, err_msg=field)
+    assert bool(logs["reference"].alive[-1])
+    assert float(jnp.max(jnp.abs(logs["reference"].joint_force[:, :, :3]))) > 0
+    assert float(jnp.max(jnp.abs(logs["reference"].joint_force[:, :, 3:]))) == 0
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_inverse_kinematics_reaches_the_pose_nearest_the_nominal_posture(name):
+    spec = jb.ARMS[name]
+    arm = spec.build()
+    ik = jax.jit(lambda T, q: robot.inverse_kinematics(arm, T, q))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        target = spec.posture + rng.uniform(-0.3, 0.3, arm.n)
+        T = jb.fkine(arm, target)
+        q = ik(T, jnp.asarray(spec.posture))
+        np.testing.assert_allclose(jb.fkine(arm, q), T, atol=1e-10)
+        if arm.n == 6:  # one solution on this branch: the target itself
+            np.testing.assert_allclose(q, target, atol=1e-8)
+        else:  # redundant: the least-distance solution is nearer the nominal posture
+            assert np.linalg.norm(q - spec.posture) < np.linalg.norm(target - spec.posture)
+    sc = jb.for_arm(jb.paper_scenario("task_space", n_steps=5), name,
+                    hand_position=[0.35, 0.05, 0.45])
+    np.testing.assert_allclose(jb.fkine(arm, sc.q0[1])[:3, 3], [0.35, 0.05, 0.45], atol=1e-10)
+    with pytest.raises(ValueError, match="out of the .* reach"):
+        jb.for_arm(jb.paper_scenario("task_space", n_steps=5), name, hand_position=[3.0, 0, 0])

@@ -14,6 +14,8 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
 6. (listed after 5) one robust tuning update, ``value_and_grad`` of the RobustObjective over
    a batch of 64 push conditions on the paper horizon: time against one batched forward,
    compile time, XLA memory with and without ``jax.checkpoint``;
+7. (listed last) the batched fast engine on two of each shipped arm (PUMA 560, UR5 and the
+   7-joint Panda, :mod:`jaxbiman.arms`), one run, on every core;
 5. Pinocchio side by side: one PUMA 560 under computed-torque control, semi-implicit Euler at
    1 ms for 4800 steps, as a Python loop over Pinocchio and as a jitted ``lax.scan`` over
    jaxbiman; the Pinocchio model is built from the same DH rows and checked first.
@@ -39,6 +41,7 @@ from .config import FULL, PIN_MISSING, QUICK, Config
 from .pin_adapter import build_pinocchio_model, check_pinocchio_model, ct_job_pinocchio
 from .sections import (
     batch_rows,
+    bench_arms,
     bench_batch,
     bench_dynamics,
     bench_grad,
@@ -67,19 +70,20 @@ __all__ = [
 
 
 SECTIONS = (
-    ("rollout", "1/6 one paper rollout (hybrid_external, two arms)"),
-    ("batch", "2/6 batched throughput (vmap over vibration amplitude)"),
-    ("gradient", "3/6 gradient through the rollout"),
-    ("dynamics", "4/6 dynamics per call"),
-    ("pinocchio", "5/6 one-arm computed-torque job: Pinocchio vs jaxbiman"),
-    ("robust", "6/6 one robust tuning update (batched value_and_grad)"),
+    ("rollout", "1/7 one paper rollout (hybrid_external, two arms)"),
+    ("batch", "2/7 batched throughput (vmap over vibration amplitude)"),
+    ("gradient", "3/7 gradient through the rollout"),
+    ("dynamics", "4/7 dynamics per call"),
+    ("pinocchio", "5/7 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+    ("robust", "6/7 one robust tuning update (batched value_and_grad)"),
+    ("arms", "7/7 batched throughput on each shipped arm (PUMA 560, UR5, Panda)"),
 )
 
 
 def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
               sections=None) -> dict:
     """Run the sections (all, or those named in ``sections``: rollout, batch, gradient,
-    dynamics, pinocchio, robust) and return the results (also written to ``json_path``).
+    dynamics, pinocchio, robust, arms) and return the results (also written to ``json_path``).
 
     ``quick`` uses fewer repeats, smaller batches and shorter horizons for the batch and
     gradient sections; ``progress(msg)`` is called before each section.
@@ -98,6 +102,7 @@ def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
         "dynamics": lambda: bench_dynamics(cfg, progress),
         "pinocchio": lambda: bench_pinocchio(cfg, progress),
         "robust": lambda: bench_robust_update(cfg, progress),
+        "arms": lambda: bench_arms(cfg, progress),
     }
     t0 = time.perf_counter()
     for key, title in SECTIONS:

@@ -33,11 +33,12 @@ class Config:
     multi_sizes: tuple = (1024, 4096)  # batch sizes on every core, float64 and float32
     grad_batch: int = 64  # batch of the batched gradient in section 3
     pin_steps: int = int(round(CT_DURATION / CT_DT))  # steps of the section-5 job
+    arm_batch: int = 1024  # batch of section 7 (the shipped arms side by side)
 
 
 QUICK = Config(repeats=2, budget_s=5.0, batch_sizes=(1, 256), batch_steps=100,
                  grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2,
-                 reference_sizes=(256,), multi_sizes=(256,), grad_batch=8)
+                 reference_sizes=(256,), multi_sizes=(256,), grad_batch=8, arm_batch=64)
 FULL = Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
 

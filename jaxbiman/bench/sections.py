@@ -30,10 +30,10 @@ from .timing import block, compile_timed, memory, timeit
 
 __all__ = ["paper", "bench_rollout", "batch_rows", "batch_subprocess", "bench_batch",
            "bench_grad", "bench_batched_grad", "bench_dynamics", "bench_pinocchio",
-           "bench_robust_update"]
+           "bench_robust_update", "bench_arms"]
 
-def paper(n_steps: int | None = None):
-    sc = paper_scenario("hybrid_external")
+def paper(n_steps: int | None = None, arm: str = "puma560"):
+    sc = paper_scenario("hybrid_external", **({} if arm == "puma560" else {"arm": arm}))
     return sc if n_steps is None else sc.replace(n_steps=n_steps)
 
 
@@ -62,10 +62,11 @@ def bench_rollout(cfg: Config) -> dict:
 
 
 def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: int = 2,
-               budget_s: float = 10.0) -> list:
+               budget_s: float = 10.0, arm: str = "puma560") -> list:
     """Throughput of ``vmap(evaluate)`` over ``sizes`` conditions (vibration amplitude in
-    [0, 20] N) on every device of this process (the batch sharded over them, as sweeps do)."""
-    sc = paper(steps)
+    [0, 20] N) on every device of this process (the batch sharded over them, as sweeps do),
+    for two of the shipped ``arm`` (:mod:`jaxbiman.arms`)."""
+    sc = paper(steps, arm)
     if dtype == "float32":
         sc = cast_floating(sc, jnp.float32)
     devices = jax.devices()
@@ -87,14 +88,15 @@ def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: 
         t = timeit(compiled, batched, repeats=repeats, budget_s=budget_s)
         done = float(np.mean(np.asarray(compiled(batched).completed)))
         total = size * sc.n_steps * sc.substeps
-        rows.append({"batch": size, "engine": engine, "dtype": dtype, "devices": len(devices),
+        rows.append({"arm": arm, "joints": sc.arm.n, "batch": size, "engine": engine,
+                     "dtype": dtype, "devices": len(devices),
                      "control_steps": sc.n_steps, "compile_s": compile_s, **t,
                      "steps_per_s": total / t["median_s"],
                      "us_per_step": 1e6 * t["median_s"] / total, "completed_fraction": done})
     return rows
 
 
-def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg) -> list:
+def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg, arm="puma560") -> list:
     """:func:`batch_rows` in a fresh process with ``devices`` XLA:CPU devices (the device count
     must be set before JAX starts)."""
     import subprocess
@@ -104,13 +106,13 @@ def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg) -> list:
             "jax.config.update('jax_enable_x64', True)\n"
             "from jaxbiman import bench\n"
             f"rows = bench.batch_rows({list(sizes)!r}, {steps}, {engine!r}, {dtype!r}, "
-            f"{cfg.repeats}, {cfg.budget_s})\n"
+            f"{cfg.repeats}, {cfg.budget_s}, {arm!r})\n"
             "print('JSON' + json.dumps(rows))\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     for line in res.stdout.splitlines():
         if line.startswith("JSON"):
             return json.loads(line[4:])
-    return [{"batch": s, "engine": engine, "dtype": dtype, "devices": devices,
+    return [{"arm": arm, "batch": s, "engine": engine, "dtype": dtype, "devices": devices,
              "error": (res.stderr.strip().splitlines() or ["failed"])[-1]} for s in sizes]
 
 
@@ -126,6 +128,19 @@ def bench_batch(cfg: Config, progress) -> dict:
     for dtype in ("float64", "float32"):
         progress(f"  fast engine, {dtype}, {cores} devices (one per core)")
         rows += batch_subprocess(cores, cfg.multi_sizes, cfg.batch_steps, "fast", dtype, cfg)
+    return {"horizon_steps": cfg.batch_steps, "vary": "vibration.amplitude in [0, 20] N",
+            "cores": cores, "rows": rows}
+
+
+def bench_arms(cfg: Config, progress) -> dict:
+    """The fast engine's batched throughput for two of each shipped arm (the 7-joint Panda,
+    the UR5, the PUMA 560), one run side by side, on every core."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    rows = []
+    for arm in ("puma560", "ur5", "panda"):
+        progress(f"  {arm}: fast engine, float64, batch {cfg.arm_batch}, {cores} devices")
+        rows += batch_subprocess(cores, [cfg.arm_batch], cfg.batch_steps, "fast", "float64", cfg,
+                                 arm)
     return {"horizon_steps": cfg.batch_steps, "vary": "vibration.amplitude in [0, 20] N",
             "cores": cores, "rows": rows}
 

@@ -69,6 +69,21 @@ def format_table(results: dict) -> str:
         out.append("\nDevices > 1: one XLA:CPU device per core (`jax_num_cpu_devices`), the "
                    "batch sharded over them, measured in a fresh process.")
 
+    a = results.get("arms")
+    if a:
+        out += ["", f"### 7. The shipped arms: batched fast engine, {a['horizon_steps']}-step "
+                f"horizon, {a['vary']}, float64", ""]
+        rows = []
+        for x in a["rows"]:
+            head = [x["arm"], x.get("joints", "-"), x.get("devices", 1), x["batch"]]
+            if "error" in x:
+                rows.append(head + ["-", "-", "-", "-", x["error"]])
+                continue
+            rows.append(head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
+                                _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"])
+        out.append(table(["arm", "joints", "devices", "batch", "compile", "run",
+                          "two-arm steps/s", "µs per two-arm step", "completed"], rows))
+
     g = results.get("gradient")
     if g:
         out += ["", f"### 3. Gradient: d {g['loss']} / d {g['wrt']}, {g['control_steps']} "
