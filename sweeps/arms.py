@@ -36,18 +36,15 @@ def conditions(arm: str, n_steps: int | None):
     if n_steps:
         kw["n_steps"] = n_steps
     rows, scs = [], []
-    for study in ("no_adaptation", "task_space"):
-        base = jb.paper_scenario(study, **kw)
-        for a, f in VIB:
-            rows.append((study, a, f))
-            scs.append(base.replace(vibration__amplitude=a * base.vibration.amplitude,
-                                    vibration__frequency=f))
-    for study in ("task_space_external", "hybrid_external"):
-        base = jb.paper_scenario(study, **kw)
-        for a, f in PUSH:
-            rows.append((study, a, f))
-            scs.append(base.replace(push__amplitude=a * base.push.amplitude,
-                                    push__frequency=f))
+    for studies, part, grid in ((("no_adaptation", "task_space"), "vibration", VIB),
+                                (("task_space_external", "hybrid_external"), "push", PUSH)):
+        for study in studies:
+            base = jb.paper_scenario(study, **kw)
+            amplitude = getattr(base, part).amplitude
+            for a, f in grid:
+                rows.append((study, a, f))
+                scs.append(base.replace(**{f"{part}__amplitude": a * amplitude,
+                                           f"{part}__frequency": f}))
     return rows, scs
 
 
@@ -98,7 +95,6 @@ def run_arm(arm: str, n_steps: int | None) -> dict:
 
 def table(results) -> str:
     f = lambda s: "-" if s[0] is None else f"{s[0]:.2f} / {s[1]:.2f} / {s[2]:.2f}"
-    mm = lambda s: "-" if s[0] is None else f"{s[0]:.1f} / {s[1]:.1f} / {s[2]:.1f}"
     lines = ["| arm | joints | (i) no adaptation fails, task space completes | (ii) hybrid tracks "
              "better | position error mm, task / hybrid (median) | (iii) K and D lower "
              "(> 10x) | peak K ratio min / median / max | peak D ratio | (iv) less effort | "

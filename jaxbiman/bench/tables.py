@@ -29,6 +29,17 @@ def _mib(m, key="temp_size_in_bytes") -> str:
     return "n/a" if not m else f"{m[key] / 2**20:.1f} MiB"
 
 
+_THROUGHPUT = ["compile", "run", "two-arm steps/s", "µs per two-arm step", "completed"]
+
+
+def _throughput(head, x) -> list:
+    """A batched-throughput row: ``head`` then the :data:`_THROUGHPUT` columns of ``x``."""
+    if "error" in x:
+        return head + ["-", "-", "-", "-", x["error"]]
+    return head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
+                   _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"]
+
+
 def format_table(results: dict) -> str:
     """Markdown tables of a :func:`run_bench` result."""
     env = results["environment"]
@@ -55,17 +66,9 @@ def format_table(results: dict) -> str:
     if b:
         out += ["", f"### 2. Batched throughput: vmap of evaluate, {b['horizon_steps']}-step "
                 f"horizon (shortened from 4800), {b['vary']}", ""]
-        rows = []
-        for x in b["rows"]:
-            head = [x.get("engine", "reference"), x.get("dtype", "float64"), x.get("devices", 1),
-                    x["batch"]]
-            if "error" in x:
-                rows.append(head + ["-", "-", "-", "-", x["error"]])
-                continue
-            rows.append(head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
-                                _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"])
-        out.append(table(["engine", "dtype", "devices", "batch", "compile", "run",
-                           "two-arm steps/s", "µs per two-arm step", "completed"], rows))
+        rows = [_throughput([x.get("engine", "reference"), x.get("dtype", "float64"),
+                             x.get("devices", 1), x["batch"]], x) for x in b["rows"]]
+        out.append(table(["engine", "dtype", "devices", "batch"] + _THROUGHPUT, rows))
         out.append("\nDevices > 1: one XLA:CPU device per core (`jax_num_cpu_devices`), the "
                    "batch sharded over them, measured in a fresh process.")
 
@@ -73,16 +76,9 @@ def format_table(results: dict) -> str:
     if a:
         out += ["", f"### 7. The shipped arms: batched fast engine, {a['horizon_steps']}-step "
                 f"horizon, {a['vary']}, float64", ""]
-        rows = []
-        for x in a["rows"]:
-            head = [x["arm"], x.get("joints", "-"), x.get("devices", 1), x["batch"]]
-            if "error" in x:
-                rows.append(head + ["-", "-", "-", "-", x["error"]])
-                continue
-            rows.append(head + [_s(x["compile_s"]), _s(x["median_s"]), _n(x["steps_per_s"]),
-                                _us(x["us_per_step"]), f"{x['completed_fraction']:.0%}"])
-        out.append(table(["arm", "joints", "devices", "batch", "compile", "run",
-                          "two-arm steps/s", "µs per two-arm step", "completed"], rows))
+        rows = [_throughput([x["arm"], x.get("joints", "-"), x.get("devices", 1), x["batch"]],
+                            x) for x in a["rows"]]
+        out.append(table(["arm", "joints", "devices", "batch"] + _THROUGHPUT, rows))
 
     g = results.get("gradient")
     if g:
