@@ -11,28 +11,34 @@ from __future__ import annotations
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import animation as mpl_animation
 
 from . import robot
 from .metrics import FAILURE_NAMES
+from .scenarios import arm_pair
 
 __all__ = ["joint_positions", "animate", "save_gif"]
 
 _ARM_COLOURS = ("tab:blue", "tab:red")
 
 
-def joint_positions(log, arm: robot.Arm, rows=None) -> np.ndarray:
+def joint_positions(log, arms: robot.Arm, rows=None) -> np.ndarray:
     """World positions of each arm's base and joint origins, base to hand: (R, 2, n + 2, 3) m
-    at the log rows ``rows`` (default all). Each base is the logged hand position at row 0 less
-    the hand's forward kinematics there (the bases do not move)."""
+    at the log rows ``rows`` (default all). ``arms``: both arms' models on a leading axis 2
+    (``scenarios.arm_pair``; one unbatched Arm stands for twins). Each base is the logged hand
+    position at row 0 less the hand's forward kinematics there (the bases do not move)."""
     q = np.asarray(log.q)
     rows = np.arange(q.shape[0]) if rows is None else np.asarray(rows)
-    frames = jax.vmap(jax.vmap(lambda qi: robot.link_frames(arm, qi)))
-    local = np.asarray(frames(q[rows]))[..., :3, 3]  # (R, 2, n + 1, 3), base frames
+    if np.ndim(arms.mass) == 1:
+        arms = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), arms)
+    frames = jax.vmap(jax.vmap(robot.link_frames))
+    pair = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(rows),) + x.shape), arms)
+    local = np.asarray(frames(pair, q[rows]))[..., :3, 3]  # (R, 2, n + 1, 3), base frames
     local = np.concatenate([np.zeros_like(local[..., :1, :]), local], axis=-2)  # the base
-    hand0 = np.asarray(jax.vmap(lambda qi: robot.fkine(arm, qi))(q[0]))[:, :3, 3]
+    hand0 = np.asarray(jax.vmap(robot.fkine)(arms, q[0]))[:, :3, 3]
     bases = np.asarray(log.x)[0] - hand0  # (2, 3)
     return local + bases[None, :, None, :]
 
@@ -55,7 +61,7 @@ def animate(log, scenario, *, frames: int = 40, interval_ms: int = 100, title: s
     if frames < 2:
         raise ValueError(f"animate: frames = {frames!r} is out of range: allowed int >= 2")
     rows = _rows(log, frames)
-    joints = joint_positions(log, scenario.arm, rows)  # (R, 2, n + 1, 3)
+    joints = joint_positions(log, arm_pair(scenario), rows)  # (R, 2, n + 2, 3)
     ball = np.asarray(log.ball_position)[rows]
     x, x_ref = np.asarray(log.x), np.asarray(log.x_ref)
     t = np.asarray(log.t)[rows]

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import metrics, plots, robot
-from .scenarios import PAPER_SCENARIOS, Scenario, paper_scenario
+from .scenarios import PAPER_SCENARIOS, Scenario, arm_pair, paper_scenario
 from .simulate import rollout
 
 __all__ = ["scenario_config", "claims", "effort_shares", "paper_figures", "run_reproduction",
@@ -95,10 +95,11 @@ def effort_shares(sc: Scenario, log) -> dict:
     gravity G(q), the adapted feedforward terms (task space J^T(-F_x), joint space -tau_sh),
     gravity and feedforward together, the basic controller (eq. (14)) and the adaptive terms
     (tau_x + tau_j). Parts overlap and partly cancel, so shares need not add up to 1."""
-    q = log.q.reshape(-1, sc.arm.n)
-    gravity = jax.vmap(lambda qi: robot.gravity_torque(sc.arm, qi))(q).reshape(log.q.shape)
-    J = jax.vmap(lambda qi: robot.jacobian(sc.arm, qi))(q).reshape(log.q.shape[:2] + (6, -1))
-    task_ff = -jnp.einsum("tajn,taj->tan", J, log.force)  # bases are not rotated: world = base
+    arms = arm_pair(sc)  # each base frame has the world's orientation (yaw folded in)
+    per_arm = lambda f: jax.vmap(lambda q: jax.vmap(f)(arms, q))(log.q)  # over time and arms
+    gravity = per_arm(robot.gravity_torque)
+    J = per_arm(robot.jacobian)  # (N, 2, 6, n), world orientation
+    task_ff = -jnp.einsum("tajn,taj->tan", J, log.force)
     joint_ff = -log.joint_force
     live = np.asarray(log.alive, float)[:, None, None]
     total = float(np.sum(live * np.asarray(log.tau) ** 2))

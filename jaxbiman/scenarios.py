@@ -56,11 +56,17 @@ class Scenario:
     """Two identical arms carrying one ball: parameters of one rollout (SI units).
 
     Attributes:
-        arm: the arm model, shared by both arms.
+        arm: the arm model: the left arm's, and the right arm's too unless ``right_arm``.
+        right_arm: the right arm's model (the same number of joints), or None (the default):
+            twin arms, as in the paper.
         q0: (2, n) initial joint angles of the left and right arm, rad.
-        left_base: (3,) world position of the left arm's base, m (bases are not rotated).
+        left_base: (3,) world position of the left arm's base, m.
         hand_distance: () p*, the desired and initial distance between the hands, m; the right
-            base sits at ``left_base + p* e_y``, so twin arms at one pose hold the ball, eq. (13).
+            base sits at ``left_base + p* e_y + right_base_offset``, so twin arms at one pose
+            hold the ball, eq. (13).
+        right_base_offset: (3,) m, moves the right base from there (default 0).
+        base_yaw: (2,) rotation of each arm's base about the world z axis, rad (default 0: both
+            bases aligned with the world, as in the paper).
         ball: the object, eqs. (1)-(5).
         trajectory: the leading hand's minimum-jerk path, eq. (7).
         redundancy: how an arm with n > 6 joints resolves eqs. (11)-(12) (idle for n = 6).
@@ -79,11 +85,17 @@ class Scenario:
     """
 
     arm: Arm = dataclasses.field(default_factory=puma560)
+    right_arm: Arm | None = dataclasses.field(default=None, metadata=dict(copy_of="arm"))
     q0: jax.Array = param(unit="rad", low=-4 * np.pi, high=4 * np.pi, low_open=True,
                           high_open=True, shape=(2, "n"), factory=lambda: jnp.array([QN, QN]))
     left_base: jax.Array = param(unit="m", low=-1e3, high=1e3, low_open=True, high_open=True,
                                  shape=(3,), factory=lambda: jnp.zeros(3))
     hand_distance: jax.Array = param(0.48, unit="m", low=0.0, low_open=True)
+    right_base_offset: jax.Array = param(unit="m", low=-1e3, high=1e3, low_open=True,
+                                         high_open=True, shape=(3,),
+                                         factory=lambda: jnp.zeros(3))
+    base_yaw: jax.Array = param(unit="rad", low=-4 * np.pi, high=4 * np.pi, shape=(2,),
+                                factory=lambda: jnp.zeros(2))
     ball: Ball = _part(Ball)
     trajectory: MinimumJerk = _part(MinimumJerk)
     redundancy: Redundancy = _part(Redundancy)
@@ -186,11 +198,14 @@ def _from_plain(template, data, where: str):
     for name, value in data.items():
         old, path = getattr(template, name), f"{where}.{name}"
         optional = names[name].metadata.get("optional")
-        if optional is not None and value is None:
+        copy_of = names[name].metadata.get("copy_of")
+        if (optional is not None or copy_of is not None) and value is None:
             changes[name] = None
             continue
         if optional is not None and old is None:
             old = optional()  # an absent part: its fields over the default's
+        if copy_of is not None and old is None:  # right_arm: its fields over arm's
+            old = changes.get(copy_of, getattr(template, copy_of))
         if dataclasses.is_dataclass(old):
             if not isinstance(value, dict):
                 raise ValueError(f"{path} wants a dict of {type(old).__name__} fields, got "
@@ -242,6 +257,11 @@ def _check_replacement(sc, path: str, value) -> None:
             raise ValueError(f"{name} must be None or a {field.metadata['optional'].__name__}, "
                              f"got {type(value).__name__} {value!r:.60}")
         return
+    if "copy_of" in field.metadata:  # right_arm: None or an Arm
+        if value is not None and not isinstance(value, Arm):
+            raise ValueError(f"{name} must be None or a jaxbiman.Arm, got "
+                             f"{type(value).__name__} {value!r:.60}")
+        return
     if dataclasses.is_dataclass(old):
         # a law or a disturbance may be replaced by any model with the methods the step calls
         protocol = [m for m in _PROTOCOL_METHODS if callable(getattr(old, m, None))]
@@ -278,12 +298,15 @@ def _no_field(tree, part: str, path: str) -> AttributeError:
 
 def _child(tree, name: str):
     """Field ``name`` of ``tree``; an absent optional part (None) reads as its default
-    instance, whose every value is the ideal one (e.g. ``actuators.delay`` is 0)."""
+    instance, whose every value is the ideal one (e.g. ``actuators.delay`` is 0), and an absent
+    ``right_arm`` as ``arm`` (the twin)."""
     value = getattr(tree, name)
     if value is None and dataclasses.is_dataclass(tree):
         field = next((f for f in dataclasses.fields(tree) if f.name == name), None)
         if field is not None and "optional" in field.metadata:
             return field.metadata["optional"]()
+        if field is not None and "copy_of" in field.metadata:  # right_arm: the twin of arm
+            return getattr(tree, field.metadata["copy_of"])
     return value
 
 
@@ -370,6 +393,25 @@ def paper_scenario(name: str, base: Scenario | None = None, **overrides) -> Scen
     return sc
 
 
+def arm_pair(sc: Scenario) -> Arm:
+    """Both arms' models stacked on a leading axis 2 (left, right), each base's yaw folded into
+    its first placement P_0 (``Rz(yaw) P_0``), so each model's base frame has the world's
+    orientation (gravity, along world z, is unchanged by a yaw). What both engines run."""
+    right = sc.arm if sc.right_arm is None else sc.right_arm
+    pair = jax.tree_util.tree_map(lambda a, b: jnp.stack([jnp.asarray(a), jnp.asarray(b)]),
+                                  sc.arm, right)
+    yaw = jnp.asarray(sc.base_yaw)
+    c, s_, z, o = jnp.cos(yaw), jnp.sin(yaw), jnp.zeros_like(yaw), jnp.ones_like(yaw)
+    Rz = jnp.stack([jnp.stack([c, -s_, z], -1), jnp.stack([s_, c, z], -1),
+                    jnp.stack([z, z, o], -1)], -2)  # (2, 3, 3)
+    P0R, P0t = pair.placement_rotation[:, 0], pair.placement_translation[:, 0]
+    rot0 = jnp.sum(Rz[:, :, :, None] * P0R[:, None, :, :], axis=2)  # Rz @ P0R
+    trans0 = jnp.sum(Rz * P0t[:, None, :], axis=-1)  # Rz @ P0t
+    return dataclasses.replace(
+        pair, placement_rotation=pair.placement_rotation.at[:, 0].set(rot0),
+        placement_translation=pair.placement_translation.at[:, 0].set(trans0))
+
+
 def for_arm(sc: Scenario, arm, scale_disturbances: bool = True, hand_position=None) -> Scenario:
     """A PUMA 560 scenario ``sc`` moved onto another shipped arm (a name or an
     :class:`~jaxbiman.arms.ArmSpec`), by the rules of :mod:`jaxbiman.arms`.
@@ -406,7 +448,8 @@ def for_arm(sc: Scenario, arm, scale_disturbances: bool = True, hand_position=No
             raise ValueError(f"for_arm: hand_position {np.asarray(hand_position).tolist()} m is "
                              f"out of the {spec.name}'s reach from its nominal posture (pose "
                              f"residual {miss:.3g})")
-    out = dataclasses.replace(out, arm=new_arm, q0=jnp.stack([posture, posture]), push=push)
+    out = dataclasses.replace(out, arm=new_arm, right_arm=None, q0=jnp.stack([posture, posture]),
+                              push=push)
     if scale_disturbances:
         factor = spec.payload / arms.REFERENCE_PAYLOAD
         out = dataclasses.replace(out, vibration=fields.scale(out.vibration, "N", factor),
@@ -428,22 +471,22 @@ def _require_shape(name, x, shape):
         raise ValueError(f"{name} must have shape {shape} (after any batch axes), got {s}")
 
 
-def _validate_arm(arm: Arm):
+def _validate_arm(arm: Arm, name: str = "Scenario.arm"):
     n = arm.mass.shape[-1]
-    for name, shape in [("placement_rotation", (n + 1, 3, 3)),
-                        ("placement_translation", (n + 1, 3)), ("offset", (n,)),
-                        ("mass", (n,)), ("com", (n, 3)), ("inertia", (n, 3, 3)),
-                        ("gravity", (3,))]:
-        _require_shape(f"Scenario.arm.{name}", getattr(arm, name), shape)
-        require(f"Scenario.arm.{name}", getattr(arm, name), lambda v: np.abs(v) < 1e6,
+    for field, shape in [("placement_rotation", (n + 1, 3, 3)),
+                         ("placement_translation", (n + 1, 3)), ("offset", (n,)),
+                         ("mass", (n,)), ("com", (n, 3)), ("inertia", (n, 3, 3)),
+                         ("gravity", (3,))]:
+        _require_shape(f"{name}.{field}", getattr(arm, field), shape)
+        require(f"{name}.{field}", getattr(arm, field), lambda v: np.abs(v) < 1e6,
                  "finite, |value| < 1e6")
-    require("Scenario.arm.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
-    require("Scenario.arm.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
+    require(f"{name}.mass", arm.mass, lambda m: m >= 0, "[0, inf) kg")
+    require(f"{name}.motor_inertia", arm.motor_inertia, lambda m: m >= 0, "[0, inf) kg m^2")
     eig = np.zeros(1) if traced(arm.inertia) else np.linalg.eigvalsh(_values(arm.inertia))
     if np.any(eig < -1e-12):
         link = int(np.argwhere(eig < -1e-12)[0][-2]) + 1
         raise ValueError(
-            f"Scenario.arm.inertia of link {link} must be positive semi-definite, "
+            f"{name}.inertia of link {link} must be positive semi-definite, "
             f"got an eigenvalue {eig.min():g} kg m^2"
         )
 
@@ -521,6 +564,14 @@ def validate(sc: Scenario, *, batched: bool = False) -> Scenario:
                          f"shape {np.shape(sc.arm.coulomb_velocity)}; for many values use "
                          f"run_sweep or jax.vmap")
     _validate_arm(sc.arm)
+    if sc.right_arm is not None:
+        if not isinstance(sc.right_arm, Arm):
+            raise ValueError(f"Scenario.right_arm must be a jaxbiman.Arm or None, got "
+                             f"{type(sc.right_arm).__name__}")
+        if sc.right_arm.n != sc.arm.n:
+            raise ValueError(f"Scenario.right_arm must have as many joints as Scenario.arm "
+                             f"({sc.arm.n}), got {sc.right_arm.n}")
+        _validate_arm(sc.right_arm, "Scenario.right_arm")
     fields.check(sc, "Scenario", {"n": sc.arm.n}, batched)
     if not traced(sc.ball.radius, sc.hand_distance) and np.any(
             _values(sc.hand_distance) >= 2 * _values(sc.ball.radius)):

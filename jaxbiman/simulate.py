@@ -38,7 +38,7 @@ from .kernels import step as _kernel
 from .linalg import mv as _mv
 from .linalg import spd_solve
 from .payload import BallState
-from .scenarios import Scenario, validate
+from .scenarios import Scenario, arm_pair, validate
 from .trees import is_concrete, is_vmapped
 
 __all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "reference_step",
@@ -111,6 +111,7 @@ class Log(NamedTuple):
 
 
 class _Setup(NamedTuple):
+    arms: robot.Arm  # both arms' models, leading axis 2 (scenarios.arm_pair)
     bases: jax.Array  # (2, 3)
     p0: jax.Array  # (2, 3) hand start positions, base frames
     x0: jax.Array  # (2, 3) hand start positions, world
@@ -121,10 +122,12 @@ class _Setup(NamedTuple):
 def _setup(sc: Scenario) -> _Setup:
     dtype = jnp.result_type(sc.q0)
     axis = jnp.asarray(_AXIS, dtype)
-    bases = jnp.stack([sc.left_base, sc.left_base + sc.hand_distance * axis]).astype(dtype)
-    poses = jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, sc.q0)
+    bases = jnp.stack([sc.left_base, sc.left_base + sc.hand_distance * axis
+                       + sc.right_base_offset]).astype(dtype)
+    arms = arm_pair(sc)
+    poses = jax.vmap(robot.fkine)(arms, sc.q0)
     p0 = poses[:, :3, 3]
-    return _Setup(bases, p0, bases + p0, poses[:, :3, :3], axis)
+    return _Setup(arms, bases, p0, bases + p0, poses[:, :3, :3], axis)
 
 
 def initial_state(sc: Scenario) -> SimState:
@@ -149,8 +152,8 @@ def initial_state(sc: Scenario) -> SimState:
     )
 
 
-def _terms(sc: Scenario, q):
-    return jax.vmap(robot.arm_terms, in_axes=(None, 0))(sc.arm, q)
+def _terms(su: _Setup, q):
+    return jax.vmap(robot.arm_terms)(su.arms, q)
 
 
 # ----------------------------------------------------------------- the reference step, staged
@@ -196,8 +199,8 @@ def references(sc: Scenario, su: _Setup, q_pred, t) -> Reference:
     step, eqs. (11)-(12)."""
     eye = jnp.eye(3, dtype=q_pred.dtype)
     q_next, joint = jax.vmap(
-        trajectory.joint_reference_step, in_axes=(None, None, 0, None, None, 0, None, None, 0)
-    )(sc.arm, eye, (su.p0, su.R0), sc.trajectory, sc.control_dt, q_pred, t, sc.redundancy,
+        trajectory.joint_reference_step, in_axes=(0, None, 0, None, None, 0, None, None, 0)
+    )(su.arms, eye, (su.p0, su.R0), sc.trajectory, sc.control_dt, q_pred, t, sc.redundancy,
       jnp.asarray(sc.q0, q_pred.dtype))
     x, v, _ = jax.vmap(trajectory.task_reference, in_axes=(None, 0, None))(sc.trajectory,
                                                                             su.x0, t)
@@ -215,7 +218,7 @@ class Sensed(NamedTuple):
 
 def sensing(sc: Scenario, su: _Setup, q, qd) -> Sensed:
     """Forward kinematics, Jacobian, M and G of both arms at (q, qd)."""
-    terms = _terms(sc, q)
+    terms = _terms(su, q)
     return Sensed(terms, su.bases + terms.origins[:, -1], terms.rotations[:, -1],
                   _mv(terms.jacobian, qd))
 
@@ -240,7 +243,7 @@ def true_errors(sc: Scenario, su: _Setup, state: SimState, sensed: Sensed, err, 
     pass at the true q; without, they are the controller's."""
     if sc.sensors is None:
         return err.e_x, jnp.linalg.norm(sensed.x[1] - sensed.x[0])
-    poses = jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, state.q)
+    poses = jax.vmap(robot.fkine)(su.arms, state.q)
     x = su.bases + poses[:, :3, 3]
     return (jax.vmap(control.pose_error)(x, poses[:, :3, :3], x_ref, R_ref),
             jnp.linalg.norm(x[1] - x[0]))
@@ -265,14 +268,14 @@ def _physics_step(sc: Scenario, su: _Setup, q, qd, ball, tau_u, t, h, terms=None
     """One semi-implicit Euler step of both arms and the ball under held torques tau_u
     (``dynamics``); ``terms`` and ``coriolis`` (2, n) = C qd when the caller has them."""
     if terms is None:
-        terms = _terms(sc, q)
+        terms = _terms(su, q)
     J = terms.jacobian  # (2, 6, n), world = base orientation
     f_hand, ball_acc = dynamics.hand_wrenches(sc.ball, sc.vibration, ball,
                                               su.bases + terms.origins[:, -1],
                                               _mv(J[:, :3, :], qd), su.axis, t)
     if coriolis is None:
         coriolis = jax.vmap(robot.ArmTerms.velocity_product)(terms, qd)
-    friction = jax.vmap(robot.friction_torque, in_axes=(None, 0))(sc.arm, qd)
+    friction = jax.vmap(robot.friction_torque)(su.arms, qd)
 
     def accel(tm, f, tau, cq, fr):
         jac = lambda link: tm.jacobian if link is None else tm.point_jacobian(link)
@@ -312,7 +315,7 @@ def check_failure(sc: Scenario, su: _Setup, state: SimState, candidate, e_x, t):
     control, hardware) after the period; the new state's reference is set by the caller.
     Returns ``(new_state, margin)``, the margin of the step's checks."""
     q_new, qd_new, ball_new = candidate[:3]
-    hands = su.bases + jax.vmap(robot.fkine, in_axes=(None, 0))(sc.arm, q_new)[:, :3, 3]
+    hands = su.bases + jax.vmap(robot.fkine)(su.arms, q_new)[:, :3, 3]
     v = failure.detect(sc.limits, sc.ball.radius, state.alive, (q_new, qd_new, ball_new),
                        qd_new, hands, e_x)
     old = (state.q, state.qd, state.ball, state.control, state.hardware)
@@ -383,7 +386,7 @@ def _fast_scan(sc: Scenario, body, carry0, state0: SimState):
     """Scan body and initial carry of the fast kernel's control step from ``state0``;
     ``body(row, acc) -> (acc, out)`` folds each row."""
     su = _setup(sc)
-    prep = _kernel.prepare(sc, su.bases, su.p0, su.x0, su.R0, su.axis)
+    prep = _kernel.prepare(sc, su.arms, su.bases, su.p0, su.x0, su.R0, su.axis)
 
     def step(carry, k):
         state, acc = carry

@@ -359,3 +359,51 @@ def test_inverse_kinematics_reaches_the_pose_nearest_the_nominal_posture(name):
     np.testing.assert_allclose(jb.fkine(arm, sc.q0[1])[:3, 3], [0.35, 0.05, 0.45], atol=1e-10)
     with pytest.raises(ValueError, match="out of the .* reach"):
         jb.for_arm(jb.paper_scenario("task_space", n_steps=5), name, hand_position=[3.0, 0, 0])
+
+
+def _facing_pumas(n_steps=40):
+    """A PUMA 560 and a PUMA 560 with friction facing each other across the ball: the right
+    base turned by pi and moved ahead of the left hand, its posture from inverse kinematics so
+    that the right hand starts p* from the left along +y."""
+    from jaxbiman import scenarios
+
+    sc = jb.paper_scenario("hybrid_external", n_steps=n_steps, push__point="elbow")
+    left = np.asarray(jb.fkine(sc.arm, sc.q0[0]))
+    offset = np.array([2 * left[0, 3], 0.0, 0.0])  # right base at (2 x_L, p*, 0)
+    right_arm = jb.puma560(friction=True)
+    target = left.copy()  # the right hand's pose in its own (turned) base frame
+    target[:3, 3] = [left[0, 3], -left[1, 3], left[2, 3]]
+    target[:3, :3] = np.diag([-1.0, -1.0, 1.0]) @ left[:3, :3]
+    q_right = robot.inverse_kinematics(right_arm, target, sc.q0[1])
+    sc = sc.replace(right_arm=right_arm, base_yaw=jnp.array([0.0, np.pi]),
+                    right_base_offset=jnp.asarray(offset),
+                    q0=jnp.stack([sc.q0[0], q_right]))
+    return sc, scenarios.arm_pair(sc), right_arm, q_right, target
+
+
+def test_facing_arms_of_two_models_run_alike_in_both_engines():
+    """Per-arm models (``right_arm``) and base poses (``base_yaw``, ``right_base_offset``):
+    the yaw turns the right arm's whole chain in the world; the hands start p* apart along
+    +y; both engines give the same log."""
+    sc, pair, right_arm, q_right, target = _facing_pumas()
+    np.testing.assert_allclose(jb.fkine(right_arm, q_right), target, atol=1e-10)
+    Rz = np.diag([-1.0, -1.0, 1.0])  # Rz(pi)
+    right = jax.tree_util.tree_map(lambda x: x[1], pair)
+    np.testing.assert_allclose(np.asarray(jb.fkine(right, q_right))[:3, :3],
+                               Rz @ np.asarray(target)[:3, :3], atol=1e-10)
+    logs = {eng: jax.jit(lambda s, eng=eng: jb.rollout(s, engine=eng))(sc)
+            for eng in ("fast", "reference")}
+    ref = logs["reference"]
+    np.testing.assert_allclose(ref.x[0, 1] - ref.x[0, 0], [0.0, 0.48, 0.0], atol=1e-10)
+    for field in ref._fields:
+        np.testing.assert_allclose(np.asarray(getattr(logs["fast"], field), float),
+                                   np.asarray(getattr(ref, field), float),
+                                   rtol=1e-9, atol=1e-12, err_msg=field)
+    assert bool(ref.alive[-1])
+    # the hand twist is the world-frame rate of the hand position (the yaw enters J)
+    np.testing.assert_allclose(np.diff(ref.x[:, 1], axis=0) / 1e-3,
+                               0.5 * (ref.xd[1:, 1, :3] + ref.xd[:-1, 1, :3]), atol=2e-3)
+    again = jb.Scenario.from_dict(sc.to_dict())
+    np.testing.assert_allclose(again.right_arm.coulomb, right_arm.coulomb)
+    with pytest.raises(ValueError, match="right_arm must have as many joints"):
+        sc.replace(right_arm=jb.panda())

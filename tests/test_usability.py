@@ -179,7 +179,7 @@ def test_animation_has_its_frames_and_a_small_file(tmp_path):
     assert Image.open(path).n_frames == 6
     from jaxbiman.animation import joint_positions
 
-    joints = joint_positions(log, sc.arm, [0])
+    joints = joint_positions(log, sc.arm, [0])  # one Arm: twins
     np.testing.assert_allclose(joints[0, :, -1], np.asarray(log.x)[0], atol=1e-12)  # hands
     with pytest.raises(ValueError, match="frames"):
         plots.animate(log, sc, frames=1)

@@ -48,7 +48,7 @@ class Prepared(NamedTuple):
     """Everything constant over a rollout, in the Vec layout (computed once, outside the scan).
     The scenario's models keep their classes: only their array leaves are split."""
 
-    arm: K.ArmConstants
+    arms: tuple  # per arm K.ArmConstants (``scenarios.arm_pair``: base yaw folded into P_0)
     bases: Vec  # 2 x (3,) m
     p0: Vec  # 2 x (3,) hand start, base frames
     x0: Vec  # 2 x (3,) hand start, world
@@ -69,16 +69,18 @@ class Prepared(NamedTuple):
     substeps: int
 
 
-def prepare(sc, bases, p0, x0, R0, axis) -> Prepared:
-    """Vec-layout constants of scenario ``sc`` and the engine's setup arrays (bases (2, 3),
-    p0 (2, 3), x0 (2, 3), R0 (2, 3, 3), axis (3,))."""
+def prepare(sc, arms, bases, p0, x0, R0, axis) -> Prepared:
+    """Vec-layout constants of scenario ``sc`` and the engine's setup arrays (arms: both arms'
+    models stacked on a leading axis 2, ``scenarios.arm_pair``; bases (2, 3), p0 (2, 3),
+    x0 (2, 3), R0 (2, 3, 3), axis (3,))."""
     dtype = jnp.result_type(sc.q0)
     # floating leaves take the scenario's dtype; integers (a seed) stay integers
     lay = lambda tree: split_tree(jax.tree_util.tree_map(
         lambda x: jnp.asarray(x).astype(dtype) if jnp.issubdtype(jnp.result_type(x),
                                                                   jnp.floating) else x, tree))
     return Prepared(
-        arm=K.constants(sc.arm, dtype), bases=split(bases), p0=split(p0), x0=split(x0),
+        arms=tuple(K.constants(jax.tree_util.tree_map(lambda x, i=i: x[i], arms), dtype)
+                   for i in ARMS), bases=split(bases), p0=split(p0), x0=split(x0),
         R0=tuple(_cols(R0[i]) for i in ARMS), R_rel=_cols(jnp.asarray(R0[0]).T @ R0[1]),
         axis=split(axis), dt=jnp.asarray(sc.control_dt).astype(dtype),
         controller=lay(sc.controller), ball=lay(sc.ball), vibration=lay(sc.vibration),
@@ -159,14 +161,15 @@ def _joint_reference(p: Prepared, i, q_pred, path, zero, c):
     """Joint reference step of arm i: ``trajectory.resolved_rates`` with this engine's J^-1
     (equals ``trajectory.joint_reference_step`` for an unrotated base). ``c``: fusion cut."""
     p_ref, v, a = path
-    ch = K.chain(p.arm, q_pred, c)
+    k = p.arms[i]
+    ch = K.chain(k, q_pred, c)
     J = _rows(K.ee_jacobian(ch))
     rot_err = vec(K.rotation_error(ch.rotations[-1], p.R0[i]))
     pose_err = concat(p.p0[i] + p_ref - vec(ch.origins[-1]), -rot_err)
-    trajectory.check_joints(p.arm.n)
+    trajectory.check_joints(k.n)
     null = None
-    if p.arm.n == 6:
-        cols = [[row[j] for row in J] for j in range(p.arm.n)]
+    if k.n == 6:
+        cols = [[row[j] for row in J] for j in range(k.n)]
         factor = c(cholesky(c(tuple(tuple(dot(u, w) for w in cols) for u in cols))))  # J^T J
         solve = lambda x: Vec(cho_solve(factor, tuple(mtv(J, x)), c))
     else:  # J# and the null-space posture term of trajectory.Redundancy
@@ -212,16 +215,17 @@ class Sensed(NamedTuple):
     xd: tuple  # hand twists (6,)
 
 
-def _kinematics(p: Prepared, q, c):
-    ch = K.chain(p.arm, q, c)
-    links = K.link_inertias(p.arm, ch, c)
-    M, G = K.mass_and_gravity(p.arm, ch, links, c)
+def _kinematics(p: Prepared, i, q, c):
+    k = p.arms[i]
+    ch = K.chain(k, q, c)
+    links = K.link_inertias(k, ch, c)
+    M, G = K.mass_and_gravity(k, ch, links, c)
     return ch, links, _rows(K.ee_jacobian(ch)), vec(M), vec(G)
 
 
 def sensing(p: Prepared, q, qd, c=identity) -> Sensed:
     """Stage 2: kinematics and dynamics terms of both arms at the measured state."""
-    kin = [_kinematics(p, q[i], c) for i in ARMS]
+    kin = [_kinematics(p, i, q[i], c) for i in ARMS]
     ch, links, J, M, G = (tuple(k[f] for k in kin) for f in range(5))
     x = tuple(p.bases[i] + vec(ch[i].origins[-1]) for i in ARMS)
     R = tuple(ch[i].rotations[-1] for i in ARMS)
@@ -248,7 +252,7 @@ def true_errors(p: Prepared, state: State, sensed: Sensed, err, x_ref, R_ref, c=
     controller's without sensors."""
     if p.sensors is None:
         return tuple(e.e_x for e in err), norm(sensed.x[1] - sensed.x[0])
-    chains = [K.chain(p.arm, state.q[i], c) for i in ARMS]
+    chains = [K.chain(p.arms[i], state.q[i], c) for i in ARMS]
     x = [p.bases[i] + vec(chains[i].origins[-1]) for i in ARMS]
     rotation_error = lambda R, R_ref: vec(K.rotation_error(R, R_ref))
     return (tuple(control.pose_error(x[i], chains[i].rotations[-1], x_ref[i], R_ref[i],
@@ -294,7 +298,7 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
     arm: chain, links, J, M, G) and ``coriolis`` (per arm C qd) when the controller computed
     them at the same state."""
     if kin is None:
-        kin = [_kinematics(p, q[i], c) for i in ARMS]
+        kin = [_kinematics(p, i, q[i], c) for i in ARMS]
     x = [p.bases[i] + vec(kin[i][0].origins[-1]) for i in ARMS]
     v = [mv(kin[i][2][:3], qd[i]) for i in ARMS]
     f_hand, accel = dynamics.hand_wrenches(p.ball, p.vibration, ball, x, v, p.axis, t)
@@ -312,7 +316,7 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
             return J if link is None else _rows(K.point_jacobian(ch, ch.origins[link], link))
 
         qdd = dynamics.joint_acceleration(p.push, t, jacobian, J, f_hand[i], tau_u[i], cq, G,
-                                          vec(K.friction(p.arm, qd[i])), solve)
+                                          vec(K.friction(p.arms[i], qd[i])), solve)
         qi, qdi = dynamics.euler(q[i], qd[i], qdd, h)
         q_new.append(qi)
         qd_new.append(qdi)
@@ -345,7 +349,7 @@ def check_failure(p: Prepared, state: State, candidate, e_x, t, c=identity):
     ``candidate`` is (q, qd, ball, control, hardware) after the period; the caller sets the new
     state's reference. Returns ``(new_state, margin)``."""
     q_new, qd_new, ball_new = candidate[:3]
-    hands = Vec(p.bases[i] + vec(K.chain(p.arm, q_new[i], c).origins[-1]) for i in ARMS)
+    hands = Vec(p.bases[i] + vec(K.chain(p.arms[i], q_new[i], c).origins[-1]) for i in ARMS)
     v = failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new), qd_new,
                        hands, Vec(e_x))
     # materialise the verdict and the candidate once: each is consumed by every state scalar
