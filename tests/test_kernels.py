@@ -246,9 +246,10 @@ def test_arm_kernels_equal_pinocchio(states, fast_terms):
 
 LEAF_STEPS = 40
 #: leaves that cannot move a 40-step hybrid_external log, each for a stated reason: the smooth
-#: Coulomb sign's scale (the default arm has no friction) and the joint limits (data for users,
-#: not in the dynamics) and the failure limits (thresholds not reached; their margins do not
-#: bind, the drop margin being the smallest). The ball radius moves the log's margin column
+#: Coulomb sign's scale (the default arm has no friction), the joint position, speed and effort
+#: limits (data for users, not in the dynamics), the redundancy gains (idle for a 6-joint arm)
+#: and the failure limits (thresholds not reached; their margins do not bind, the drop margin
+#: being the smallest). The ball radius moves the log's margin column
 #: (Log.margin, the drop margin) though the ball is not dropped.
 IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".arm.velocity_limit",
                ".arm.effort_limit", ".limits.max_joint_speed", ".limits.max_position_error",
