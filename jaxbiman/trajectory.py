@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import robot
+from .algebra import dot
 from .fields import choice, param
 from .linalg import cho_solve, cholesky, mtv
 
@@ -89,26 +90,21 @@ def check_joints(n: int) -> None:
                          f"joints to follow a 6-D hand pose, got n = {n}")
 
 
-def redundant_solvers(J, gram_solve, redundancy: Redundancy, mtv_, mv_):
+def redundant_solvers(J, gram_factor, redundancy: Redundancy, mtv_, mv_):
     """``(solve, project)`` of :class:`Redundancy` for an arm with n > 6, in either engine's
     algebra: ``solve(x) = J# x`` (6,) -> (n,) and ``project(v) = N gain v`` (n,) -> (n,).
 
     Args:
-        J: (6, n) Jacobian at q* (rows indexable, each row's entries iterable).
-        gram_solve: ``(A, b) -> A^-1 b`` for the (6, 6) SPD ``A`` given as nested lists.
+        J: (6, n) Jacobian at q* (a Vec of rows or a (6, n) array).
+        gram_factor: ``A -> (b -> A^-1 b)`` for the (6, 6) SPD ``A`` given as nested lists:
+            factorises A once, and the returned solver is used for every solve of the step.
         mtv_, mv_: J^T x and J x in the engine's algebra.
     """
     lam2 = redundancy.damping**2
-    gram = [[_dot(J[r], J[c]) + (lam2 if r == c else 0.0) for c in range(6)] for r in range(6)]
-    solve = lambda x: mtv_(J, gram_solve(gram, x))  # J^T (J J^T + lambda^2 I)^-1 x
+    gram = [[dot(J[r], J[c]) + (lam2 if r == c else 0.0) for c in range(6)] for r in range(6)]
+    gram_inv = gram_factor(gram)  # one Cholesky factorisation per step
+    solve = lambda x: mtv_(J, gram_inv(x))  # J^T (J J^T + lambda^2 I)^-1 x
     return solve, lambda v: (lambda z: z - solve(mv_(J, z)))(redundancy.gain * v)  # N gain v
-
-
-def _dot(u, w):
-    out = u[0] * w[0]
-    for a, b in zip(u[1:], w[1:], strict=True):
-        out = out + a * b
-    return out
 
 
 def minimum_jerk(s):
@@ -199,8 +195,11 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
         factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
         solve = lambda x: cho_solve(factor, mtv(J, x))
     else:
-        gram_solve = lambda A, b: cho_solve(cholesky(jnp.stack([jnp.stack(r) for r in A])), b)
-        solve, project = redundant_solvers(J, gram_solve, Redundancy() if redundancy is None
+        def gram_factor(A):
+            factor = cholesky(jnp.stack([jnp.stack(r) for r in A]))
+            return lambda b: cho_solve(factor, b)
+
+        solve, project = redundant_solvers(J, gram_factor, Redundancy() if redundancy is None
                                            else redundancy, mtv, lambda A, x: A @ x)
         null = (project, q_pred if posture is None else posture)
     return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),

@@ -173,9 +173,11 @@ def _joint_reference(p: Prepared, i, q_pred, path, zero, c):
         factor = c(cholesky(c(tuple(tuple(dot(u, w) for w in cols) for u in cols))))  # J^T J
         solve = lambda x: Vec(cho_solve(factor, tuple(mtv(J, x)), c))
     else:  # J# and the null-space posture term of trajectory.Redundancy
-        gram_solve = lambda A, b: Vec(cho_solve(c(cholesky(c(tuple(map(tuple, A))))),
-                                                tuple(b), c))
-        solve, project = trajectory.redundant_solvers(J, gram_solve, p.redundancy, mtv, mv)
+        def gram_factor(A):
+            factor = c(cholesky(c(tuple(map(tuple, A)))))
+            return lambda b: Vec(cho_solve(factor, tuple(b), c))
+
+        solve, project = trajectory.redundant_solvers(J, gram_factor, p.redundancy, mtv, mv)
         null = (project, p.posture[i])
     jdot = lambda w: vec(K.jacobian_rate_times(ch, tuple(w)))
     return trajectory.resolved_rates(q_pred, solve, jdot, pose_err, concat(v, zero),
