@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from . import executables
 from .scenarios import Scenario, get_path, scalar_fields, set_path, validate
 from .simulate import evaluate
 from .sweep import batched_scenario, grid
@@ -168,27 +169,6 @@ def _checked(base: Scenario, along: str, across: dict, bracket, tol, max_iter):
     return lo, hi, tol
 
 
-_COMPILED: dict = {}
-
-
-def _compiled(fn, args, key):
-    """``jax.jit(fn)`` compiled for ``args``, cached on ``key`` (what ``fn`` closes over) and
-    the arguments' structure, shapes and dtypes: traces of the same scenario structure (other
-    gains, other bracket) reuse one executable. Returns ``(executable, compile seconds)``."""
-    leaves, tree = jax.tree_util.tree_flatten(args)
-    spec = (key, tree, tuple((np.shape(a), jnp.result_type(a).name) for a in leaves))
-    if spec in _COMPILED:
-        return _COMPILED[spec], 0.0
-    t = time.perf_counter()
-    _COMPILED[spec] = jax.jit(fn).lower(*args).compile()
-    return _COMPILED[spec], time.perf_counter() - t
-
-
-def _axes_key(in_axes):
-    leaves, tree = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)
-    return tree, tuple(leaves)
-
-
 def _margins(in_axes, along: str, engine: str):
     """``(batched, x) -> (N,) margins`` of the N points of ``batched`` with ``along`` = x."""
     run = jax.vmap(lambda sc: evaluate(sc, engine=engine).margin, in_axes=(in_axes,))
@@ -272,9 +252,10 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
                  f"{base.n_steps} control steps, {engine} engine ...")
     t0 = time.perf_counter()
     margins = _margins(in_axes, along, engine)
-    compiled, compile_seconds = _compiled(
+    compiled, compile_seconds = executables.compiled(
         lambda b, x: jax.jvp(lambda x: margins(b, x), (x,), (jnp.ones_like(x),)),
-        (batched, jnp.full(2 * n, lo, dtype)), ("slope", _axes_key(in_axes), along, engine))
+        (batched, jnp.full(2 * n, lo, dtype)),
+        ("slope", executables.axes_key(in_axes), along, engine))
 
     def run(x):  # (2, N) -> margins and slopes, (2, N) each
         m, s = jax.device_get(compiled(batched, jnp.asarray(x.reshape(-1), dtype)))
@@ -355,8 +336,9 @@ def sensitivity(result: Boundary, base: Scenario, paths=None, *,
                                                                             tangents_x)
 
     x0 = jnp.asarray(result.holds, dtype)
-    compiled, _ = _compiled(derivatives, (batched, flat, x0),
-                            ("ift", _axes_key(in_axes), result.along, engine, tuple(paths)))
+    compiled, _ = executables.compiled(
+        derivatives, (batched, flat, x0),
+        ("ift", executables.axes_key(in_axes), result.along, engine, tuple(paths)))
     d = np.asarray(compiled(batched, flat, x0))
     k = flat.size
     d_theta, d_along = d[:k], d[k]

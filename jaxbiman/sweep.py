@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import executables
 from .results import SweepResult
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
@@ -498,19 +499,21 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
             part = store.wait_for_chunk(c, WAIT_FOR_PEERS_S)
         if part is None:
             sub = inputs(c)
-            if compiled is None:  # compiled once, timed apart from the run
-                t = time.perf_counter()
+            if compiled is None:  # compiled once (or reused), timed apart from the run
+                key = ("sweep", engine, executables.axes_key(in_axes))
+                size = min(chunk, n)
+                what = (f"the {engine} engine for {size} conditions" + (
+                    f" (padded to {chunk}: a multiple of the {len(devices)} devices)"
+                    if chunk > size else "") + f" x {base.n_steps} steps")
+                reused = executables.ready((sub,), key)
                 if progress:
-                    size = min(chunk, n)
-                    pad = (f" (padded to {chunk}: a multiple of the {len(devices)} devices)"
-                           if chunk > size else "")
-                    progress(f"compiling the {engine} engine for {size} conditions{pad} x "
-                             f"{base.n_steps} steps ...")
-                fn = jax.jit(jax.vmap(lambda sc: evaluate(sc, engine=engine),
-                                      in_axes=(in_axes,)))
-                compiled = fn.lower(sub).compile()
-                if progress:
-                    progress(f"compiled in {time.perf_counter() - t:.1f} s")
+                    progress(f"reusing {what}, compiled by an earlier call" if reused else
+                             f"compiling {what} ...")
+                compiled, seconds = executables.compiled(
+                    jax.vmap(lambda sc: evaluate(sc, engine=engine), in_axes=(in_axes,)), (sub,),
+                    key)
+                if progress and not reused:
+                    progress(f"compiled in {seconds:.1f} s")
             t = time.perf_counter()
             per_chunk = run_seconds / computed if computed else None
             with _heartbeat(progress, f"chunk {c + 1}/{n_chunks}", per_chunk):

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import executables
 from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import evaluate
@@ -678,10 +679,13 @@ def heldout_table(scenarios: dict, conditions: dict, *, engine: str = "fast") ->
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]),
                                      *scenarios.values())
 
-    def on_conditions(sc):
-        batched = _with_conditions(sc, sc, conditions)
+    def on_conditions(sc, values):
+        batched = _with_conditions(sc, sc, values)
         return jax.vmap(lambda c: evaluate(c, engine=engine), in_axes=(cond_axes,))(batched)
 
-    summaries = jax.jit(jax.vmap(on_conditions))(stacked)
+    values = {p: jnp.asarray(v) for p, v in conditions.items()}  # data, not baked constants
+    run, _ = executables.compiled(jax.vmap(on_conditions, in_axes=(0, None)), (stacked, values),
+                                  ("heldout", engine, executables.axes_key(cond_axes)))
+    summaries = run(stacked, values)
     return {label: heldout_row(jax.tree_util.tree_map(lambda x, i=i: x[i], summaries))
             for i, label in enumerate(labels)}

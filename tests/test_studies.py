@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxbiman import cli, simulate, sweep, tuning
+from jaxbiman import cli, executables, simulate, sweep, tuning
 from jaxbiman.scenarios import paper_scenario
 
 AXES = {"vibration.amplitude": [0.0, 10.0, 60.0], "ball.mass": [0.5, 2.0]}
@@ -71,6 +71,8 @@ def test_sweep_validates_every_condition_first(base):
         sweep.run_sweep(base, {"ball.mass": [1.0, -1.0]})
 
 
+# slow: float32 stays float32 in test_robot and test_simulation; this adds sweep and tune
+@pytest.mark.slow
 def test_float32_sweep_and_tune_stay_float32():
     """Issue 8: axis values and log-gains take the scenario's dtype (was a scan carry
     float32 vs float64 error)."""
@@ -261,12 +263,18 @@ def tiny_store(tmp_path_factory):
 
 
 def test_progress_says_compiling_and_prints_lines(tmp_path):
-    lines = []
-    _tiny_sweep(tmp_path, progress=lines.append)
+    executables.clear()  # the first run of a sweep compiles; the same sweep again reuses it
+    lines, again = [], []
+    first = _tiny_sweep(tmp_path / "a", progress=lines.append)
     assert lines[0].startswith("compiling the reference engine")
+    assert lines[1].startswith("compiled in")
     bars = [x for x in lines if x.startswith("[")]
     assert len(bars) == 3 and not any("\r" in x for x in lines)  # one plain line per chunk
     assert "3/3 conditions" in bars[-1]
+    second = _tiny_sweep(tmp_path / "b", progress=again.append)
+    np.testing.assert_array_equal(second["rms_tracking_error"], first["rms_tracking_error"])
+    assert again[0].startswith("reusing the reference engine for 1 conditions x 20 steps")
+    assert not any(x.startswith(("compiling", "compiled")) for x in again)
 
 
 def test_progress_printer_overwrites_only_on_a_terminal():
@@ -620,6 +628,8 @@ def test_robust_cost_has_a_gradient_before_and_after_a_drop():
         tuning.batch_cost(costs, cvar=0.0)
 
 
+# slow: test_tuning checks the robust objective, its gradient and the CLI's robust tune
+@pytest.mark.slow
 def test_robust_tuning_lowers_the_batch_cost_and_reports_held_out():
     import jaxbiman as jb
 

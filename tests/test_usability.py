@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxbiman as jb
-from jaxbiman import cli, plots, sweep
+from jaxbiman import cli, executables, plots, sweep
 from jaxbiman.scenarios import Scenario
 
 
@@ -112,6 +112,7 @@ def test_progress_inside_a_chunk(base, monkeypatch):
     """The compile time is printed, padding is named, and a chunk that runs longer than the
     heartbeat says it is still running."""
     monkeypatch.setattr(sweep, "HEARTBEAT_S", 0.005)
+    executables.clear()  # a program compiled by an earlier test would be reused
     lines = []
     jb.run_sweep(base.replace(n_steps=200), {"vibration.amplitude": [1.0, 2.0, 3.0]},
                  chunk=4, progress=lines.append, engine="reference")
