@@ -194,6 +194,9 @@ def test_seed_sweep_statistics(base):
         jb.run_sweep(sc, {"sensors.seed": [0.5, 1.0]})
 
 
+# slow: gradients through rollouts match finite differences in test_simulation and test_tuning;
+# this adds the hardware models' leaves
+@pytest.mark.slow
 def test_gradients_match_finite_differences(base):
     """d(RMS position error)/d(delay, lag, q noise, smooth torque limit): autodiff through the
     reference rollout against central differences (the noise at a fixed seed)."""

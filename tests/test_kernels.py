@@ -174,6 +174,8 @@ def test_no_adaptation_drop_is_the_same_event(rollouts):
     assert float(fin_f.failure_time) == pytest.approx(float(fin_r.failure_time), abs=1e-12)
 
 
+# slow: the leaf test below compares the vmapped fast engine with the reference on every log field
+@pytest.mark.slow
 def test_vmapped_evaluate_equals_single_reference_runs():
     base = jb.paper_scenario("task_space", n_steps=100)
     amps = np.array([0.0, 10.0, 40.0])
@@ -279,7 +281,12 @@ def _hardware_base():
 
 
 #: the hardware base has no further idle leaf: its new leaves all move the log.
-@pytest.mark.parametrize("make_base", [_paper_base, _hardware_base], ids=["paper", "hardware"])
+# the hardware base holds every leaf of the paper's base too, so the default run takes it alone
+# (the paper scenarios' code path without hardware parts is held equal by
+# test_fast_rollout_equals_reference); -m slow adds the paper base
+@pytest.mark.parametrize("make_base", [pytest.param(_paper_base, id="paper",
+                                                    marks=pytest.mark.slow),
+                                       pytest.param(_hardware_base, id="hardware")])
 def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     """Perturb every numeric leaf of a Scenario, found by walking the tree (so a new field is
     covered without editing this test), one leaf per batch element: both engines must give

@@ -84,6 +84,8 @@ def test_physics_substeps_converge():
     assert np.all(rel < 0.05)
 
 
+# slow: test_studies' sweep test equals single runs through the same vmap
+@pytest.mark.slow
 def test_vmap_over_conditions_matches_single_runs():
     base = paper_scenario("task_space", n_steps=100)
     amps = jnp.array([0.0, 5.0, 10.0])
