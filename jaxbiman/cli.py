@@ -569,13 +569,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output folder: boundary.txt, boundary.json, boundary.png, "
                          "scenario.json")
     bo.set_defaults(func=_boundary, parser=bo)
-    b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio if installed)",
+    b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio and MuJoCo "
+                                     "if installed)",
                        formatter_class=_HELP)
     b.add_argument("--quick", action="store_true", help="small sizes, few repeats")
     b.add_argument("--json", default=None, metavar="FILE",
                    help="also write results as JSON (default: no file)")
     b.add_argument("--section", action="append", default=None, choices=[
-        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust", "arms"],
+        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust", "arms",
+        "mujoco"],
         help="run only this section (repeatable; default: all)")
     b.set_defaults(func=_bench, parser=b)
     return p

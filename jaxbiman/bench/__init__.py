@@ -14,8 +14,13 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
 6. (listed after 5) one robust tuning update, ``value_and_grad`` of the RobustObjective over
    a batch of 64 push conditions on the paper horizon: time against one batched forward,
    compile time, XLA memory with and without ``jax.checkpoint``;
-7. (listed last) the batched fast engine on two of each shipped arm (PUMA 560, UR5 and the
-   7-joint Panda, :mod:`jaxbiman.arms`), one run, on every core;
+7. (listed after 6) the batched fast engine on two of each shipped arm (PUMA 560, UR5 and
+   the 7-joint Panda, :mod:`jaxbiman.arms`), one run, on every core;
+8. (listed last) MuJoCo side by side, where it is installed (``pip install .[mujoco]``): an
+   MJCF model of the same two PUMA 560s generated from their parameters and checked against
+   jaxbiman's M, C qd + G and hand positions; ``mujoco.rollout`` at one batch on 1 and all
+   threads, MuJoCo's C step loop and a Python loop of ``mj_step``, against jaxbiman's batched
+   fast engine and one rollout, with the ratios (MuJoCo's rows are physics only);
 5. Pinocchio side by side: one PUMA 560 under computed-torque control, semi-implicit Euler at
    1 ms for 4800 steps, as a Python loop over Pinocchio and as a jitted ``lax.scan`` over
    jaxbiman; the Pinocchio model is built from the same DH rows and checked first.
@@ -24,7 +29,7 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
 
 The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (the five
 sections), ``computed_torque`` (section 5's job on jaxbiman), ``pin_adapter`` (the Pinocchio
-side) and ``tables`` (Markdown).
+side), ``mujoco_adapter`` (the MuJoCo side) and ``tables`` (Markdown).
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from .sections import (
     bench_batch,
     bench_dynamics,
     bench_grad,
+    bench_mujoco,
     bench_pinocchio,
     bench_robust_update,
     bench_rollout,
@@ -70,20 +76,22 @@ __all__ = [
 
 
 SECTIONS = (
-    ("rollout", "1/7 one paper rollout (hybrid_external, two arms)"),
-    ("batch", "2/7 batched throughput (vmap over vibration amplitude)"),
-    ("gradient", "3/7 gradient through the rollout"),
-    ("dynamics", "4/7 dynamics per call"),
-    ("pinocchio", "5/7 one-arm computed-torque job: Pinocchio vs jaxbiman"),
-    ("robust", "6/7 one robust tuning update (batched value_and_grad)"),
-    ("arms", "7/7 batched throughput on each shipped arm (PUMA 560, UR5, Panda)"),
+    ("rollout", "1/8 one paper rollout (hybrid_external, two arms)"),
+    ("batch", "2/8 batched throughput (vmap over vibration amplitude)"),
+    ("gradient", "3/8 gradient through the rollout"),
+    ("dynamics", "4/8 dynamics per call"),
+    ("pinocchio", "5/8 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+    ("robust", "6/8 one robust tuning update (batched value_and_grad)"),
+    ("arms", "7/8 batched throughput on each shipped arm (PUMA 560, UR5, Panda)"),
+    ("mujoco", "8/8 MuJoCo side by side (mujoco.rollout, its step loop) vs jaxbiman"),
 )
 
 
 def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
               sections=None) -> dict:
     """Run the sections (all, or those named in ``sections``: rollout, batch, gradient,
-    dynamics, pinocchio, robust, arms) and return the results (also written to ``json_path``).
+    dynamics, pinocchio, robust, arms, mujoco) and return the results (also written to
+    ``json_path``).
 
     ``quick`` uses fewer repeats, smaller batches and shorter horizons for the batch and
     gradient sections; ``progress(msg)`` is called before each section.
@@ -103,6 +111,7 @@ def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
         "pinocchio": lambda: bench_pinocchio(cfg, progress),
         "robust": lambda: bench_robust_update(cfg, progress),
         "arms": lambda: bench_arms(cfg, progress),
+        "mujoco": lambda: bench_mujoco(cfg, progress),
     }
     t0 = time.perf_counter()
     for key, title in SECTIONS:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
-__all__ = ["Config", "QUICK", "FULL", "PIN_MISSING", "CT_GAINS", "CT_DISPLACEMENT",
-           "CT_DURATION", "CT_DT"]
+__all__ = ["Config", "QUICK", "FULL", "PIN_MISSING", "MUJOCO_MISSING", "CT_GAINS",
+           "CT_DISPLACEMENT", "CT_DURATION", "CT_DT"]
 
 #: what the Pinocchio rows say when the package is absent.
 PIN_MISSING = "pinocchio not installed: pip install .[bench]"
+#: what the MuJoCo rows say when the package is absent.
+MUJOCO_MISSING = "mujoco not installed: pip install .[mujoco]"
 
 #: the one-arm computed-torque job of section 5.
 CT_GAINS = (100.0, 20.0)  # Kp 1/s^2, Kd 1/s (diagonal): critically damped at 10 rad/s
@@ -34,11 +36,14 @@ class Config:
     grad_batch: int = 64  # batch of the batched gradient in section 3
     pin_steps: int = int(round(CT_DURATION / CT_DT))  # steps of the section-5 job
     arm_batch: int = 1024  # batch of section 7 (the shipped arms side by side)
+    mujoco_batch: int = 1024  # batch of section 8 (MuJoCo side by side)
+    mujoco_steps: int = 1000  # physics steps per rollout in section 8
 
 
 QUICK = Config(repeats=2, budget_s=5.0, batch_sizes=(1, 256), batch_steps=100,
                  grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2,
-                 reference_sizes=(256,), multi_sizes=(256,), grad_batch=8, arm_batch=64)
+                 reference_sizes=(256,), multi_sizes=(256,), grad_batch=8, arm_batch=64,
+                 mujoco_batch=64, mujoco_steps=200)
 FULL = Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
 

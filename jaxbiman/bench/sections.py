@@ -1,4 +1,4 @@
-"""The five bench sections, each ``bench_*(cfg, ...) -> dict`` of JSON-able numbers."""
+"""The bench sections, each ``bench_*(cfg, ...) -> dict`` of JSON-able numbers."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from ..scenarios import paper_scenario, validate
 from ..trees import cast_floating
 from ..tuning import RobustObjective
 from .computed_torque import ct_reference, ct_scan_jit
-from .config import CT_DISPLACEMENT, CT_DT, CT_GAINS, PIN_MISSING, Config
+from .config import CT_DISPLACEMENT, CT_DT, CT_GAINS, MUJOCO_MISSING, PIN_MISSING, Config
+from .mujoco_adapter import check_mujoco_model, import_mujoco, mujoco_rows
 from .pin_adapter import (
     build_pinocchio_model,
     check_pinocchio_model,
@@ -30,7 +31,7 @@ from .timing import block, compile_timed, memory, timeit
 
 __all__ = ["paper", "bench_rollout", "batch_rows", "batch_subprocess", "bench_batch",
            "bench_grad", "bench_batched_grad", "bench_dynamics", "bench_pinocchio",
-           "bench_robust_update", "bench_arms"]
+           "bench_robust_update", "bench_arms", "bench_mujoco"]
 
 def paper(n_steps: int | None = None, arm: str = "puma560"):
     sc = paper_scenario("hybrid_external", **({} if arm == "puma560" else {"arm": arm}))
@@ -418,3 +419,45 @@ def bench_pinocchio(cfg: Config, progress) -> dict:
     out["speed_ratio_jax_over_pin"] = out["jaxbiman"]["steps_per_s"] / out["pinocchio"][
         "steps_per_s"]
     return out
+
+
+# --------------------------------------------------------------------------- 8. MuJoCo
+
+
+def bench_mujoco(cfg: Config, progress) -> dict:
+    """MuJoCo side by side on the same two PUMA 560s (the model checked first): its batched
+    ``mujoco.rollout`` on 1 and all cores, its C step loop and a Python loop, against
+    jaxbiman's batched fast engine on every core and one jaxbiman rollout (both engines), with
+    the ratios. MuJoCo's rows are physics only; jaxbiman's run the whole paper scenario."""
+    if import_mujoco() is None:
+        return {"error": MUJOCO_MISSING}
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    sc = paper()
+    progress("  MuJoCo: the model against jaxbiman's M, C qd + G and hand positions")
+    check = check_mujoco_model(sc)
+    progress(f"  MuJoCo: mujoco.rollout, batch {cfg.mujoco_batch} x {cfg.mujoco_steps} steps, "
+             f"1 and {cores} threads; the C step loop; a Python loop")
+    mj = mujoco_rows(sc, cfg.mujoco_batch, cfg.mujoco_steps, threads=sorted({1, cores}),
+                     repeats=cfg.repeats)
+    progress(f"  jaxbiman: batched fast engine, batch {cfg.mujoco_batch}, {cores} devices")
+    batched = batch_subprocess(cores, [cfg.mujoco_batch], cfg.batch_steps, "fast", "float64",
+                               cfg)[0]
+    single = {}
+    for engine in ("fast", "reference"):
+        progress(f"  jaxbiman: one rollout, {engine} engine, {sc.n_steps} steps")
+        compiled, compile_s = compile_timed(jax.jit(partial(simulate.evaluate, engine=engine)),
+                                            sc)
+        t = timeit(compiled, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
+        single[engine] = {"compile_s": compile_s, **t, "steps": sc.n_steps * sc.substeps,
+                          "steps_per_s": sc.n_steps * sc.substeps / t["median_s"]}
+    rate = {(r["path"], r["threads"]): r["steps_per_s"] for r in mj["rows"]}
+    best_single = max(x["steps_per_s"] for x in single.values())
+    ratios = {"batched_vs_rollout_1_thread": batched.get("steps_per_s", np.nan)
+              / rate[("mujoco.rollout", 1)],
+              f"batched_vs_rollout_{cores}_threads": batched.get("steps_per_s", np.nan)
+              / rate[("mujoco.rollout", cores)],
+              "single_vs_c_loop": best_single / rate[("mj_step(nstep) C loop", 1)],
+              "single_vs_python_loop": best_single
+              / rate[("Python loop of mj_step + numpy PD", 1)]}
+    return {"cores": cores, "check": check, "mujoco": mj, "batched": batched,
+            "single": single, "ratios": ratios}

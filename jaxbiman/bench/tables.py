@@ -47,7 +47,8 @@ def format_table(results: dict) -> str:
            f"{env['platform']}, {env['processor']}, {env['cpus_usable']} of {env['cpu_count']} "
            f"CPUs usable; Python {env['python']}, jax {env['jax']} (jaxlib {env['jaxlib']}), "
            f"backend {env['backend']}, dtype {env['dtype']}; "
-           f"pinocchio {env['pinocchio'] or 'not installed'}. Times: median of the repeats "
+           f"pinocchio {env['pinocchio'] or 'not installed'}; "
+           f"mujoco {env.get('mujoco') or 'not installed'}. Times: median of the repeats "
            "after a warm-up."]
 
     r = results.get("rollout")
@@ -172,5 +173,32 @@ def format_table(results: dict) -> str:
                          ratio, _mib(x["memory"]), _mib(x["memory"], "peak_estimate_bytes")])
         out.append(table(["pass", "compile", "run", "x forward", "XLA temp memory",
                            "temp+args+out"], rows))
+    m = results.get("mujoco")
+    if m and "error" in m:
+        out += ["", f"### 8. MuJoCo side by side: {m['error']}"]
+    elif m:
+        mj, c = m["mujoco"], m["check"]
+        out += ["", f"### 8. MuJoCo {mj['version']} side by side, the same two PUMA 560s, "
+                f"float64, {m['cores']} cores", "",
+                f"The MJCF model (generated from the arms' parameters) against jaxbiman at "
+                f"random states, largest relative difference: M {c['mass']:.1e}, C qd + G "
+                f"{c['bias']:.1e}, G {c['gravity']:.1e}; hand positions {c['hand']:.1e} m.", ""]
+        rows = [[r["path"], r["threads"], f"{r['batch']} x {r['steps']}", _s(r["median_s"]),
+                 _n(r["steps_per_s"])] for r in mj["rows"]]
+        b = m["batched"]
+        rows.append(["jaxbiman, batched fast engine (full scenario)", b.get("devices", "-"),
+                     f"{b['batch']} x {b.get('control_steps', '-')}",
+                     _s(b.get("median_s")), _n(b.get("steps_per_s"))])
+        for engine, x in m["single"].items():
+            rows.append([f"jaxbiman, one rollout, {engine} engine (full scenario)", 1,
+                         f"1 x {x['steps']}", _s(x["median_s"]), _n(x["steps_per_s"])])
+        out.append(table(["path", "threads / devices", "batch x steps", "run",
+                          "two-arm steps/s"], rows))
+        r = m["ratios"]
+        out.append("\nRatios (jaxbiman / MuJoCo, two-arm steps/s): " + "; ".join(
+            f"{k.replace('_', ' ')} {v:.2f}x" for k, v in r.items())
+            + ". MuJoCo's step is physics only (two arms under open-loop torques, no "
+            "controller, no ball, no metrics); jaxbiman's rows run the whole paper scenario "
+            "(adaptive controller, ball, disturbances, failure checks, streamed metrics).")
     out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
     return "\n".join(out)

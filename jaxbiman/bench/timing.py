@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .mujoco_adapter import import_mujoco
 from .pin_adapter import import_pinocchio
 
 __all__ = ["block", "timeit", "compile_timed", "memory", "environment", "cpu_model"]
@@ -70,7 +71,7 @@ def environment() -> dict:
         jaxlib_version = jaxlib.__version__
     except (ImportError, AttributeError):
         jaxlib_version = None
-    pin = import_pinocchio()
+    pin, mj = import_pinocchio(), import_mujoco()
     return {
         "platform": platform.platform(),
         "machine": platform.machine(),
@@ -86,6 +87,7 @@ def environment() -> dict:
         "dtype": str(jnp.result_type(float)),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "pinocchio": getattr(pin, "__version__", None) if pin else None,
+        "mujoco": getattr(mj, "__version__", None) if mj else None,
         "time": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
 
