@@ -277,6 +277,25 @@ def test_progress_says_compiling_and_prints_lines(tmp_path):
     assert not any(x.startswith(("compiling", "compiled")) for x in again)
 
 
+def test_executables_are_reused_only_for_the_same_key_and_arguments(monkeypatch):
+    import jax.numpy as jnp
+
+    monkeypatch.setattr(executables, "SIZE", 2)
+    executables.clear()
+    double = lambda x: 2 * x  # noqa: E731
+    a, t = executables.compiled(double, (jnp.ones(3),), "k")
+    assert t > 0 and executables.ready((jnp.zeros(3),), "k")
+    again, t = executables.compiled(double, (jnp.zeros(3),), "k")  # other values, same shape
+    assert again is a and t == 0.0
+    assert not executables.ready((jnp.zeros(4),), "k")  # another shape
+    assert not executables.ready((jnp.zeros(3, jnp.int32),), "k")  # another dtype
+    assert not executables.ready((jnp.zeros(3),), "other")  # another key
+    executables.compiled(double, (jnp.zeros(4),), "k")
+    executables.compiled(double, (jnp.zeros(5),), "k")  # evicts the least recently used
+    assert not executables.ready((jnp.zeros(3),), "k") and executables.ready((jnp.zeros(5),), "k")
+    np.testing.assert_array_equal(again(jnp.arange(3.0)), [0.0, 2.0, 4.0])
+
+
 def test_progress_printer_overwrites_only_on_a_terminal():
     import io
 
