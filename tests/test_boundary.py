@@ -114,6 +114,9 @@ def test_table_and_json_round_trip(traced, tmp_path):
     assert data["along"] == ALONG and data["status"] == ["found", "found"]
 
 
+# slow: the boundary's gain sensitivity, the derivative margin tuning follows, is checked
+# against finite differences above
+@pytest.mark.slow
 def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
     from jaxbiman.margin_tuning import tune_margin
 

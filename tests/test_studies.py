@@ -88,6 +88,8 @@ def test_float32_sweep_and_tune_stay_float32():
     assert np.all(np.isfinite(r.cost)) and r.params["controller.margin"].dtype == np.float32
 
 
+# slow: tune runs in test_usability's CLI tune and descends in test_tuning's step rejection
+@pytest.mark.slow
 def test_tuning_lowers_the_cost(base):
     res = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
     assert res.cost[-1] < res.cost[0]

@@ -96,6 +96,9 @@ def test_objective_refuses_bad_set_ups(objective):
         base.with_gains({"controller.margin": [1.0, 2.0]})
 
 
+# slow: the CLI's tune round trip is in test_usability; the robust objective, CMA-ES and the
+# held-out table are tested in this module
+@pytest.mark.slow
 def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     """tuned.json round-trips into Scenario.with_gains and sweep --gains; held-out tables for
     paper, gradient and CMA-ES gains; an overlapping held-out set is one line, exit 2."""
@@ -159,6 +162,9 @@ def test_tuning_error_of_a_trajectory_does_not_depend_on_kappa():
     assert float(tuning.tracking_cost(summaries[0])) == pytest.approx(1e3 * pose.mean())
 
 
+# slow: test_population_is_the_objective_member_by_member holds the batched objective equal
+# member by member
+@pytest.mark.slow
 def test_batched_runs_equal_separate_runs(objective):
     """descend_runs: R runs in one compiled call, each with its own learning rate, start and
     training draw, equal R separate descents (own Adam state and gradient clip per run)."""
@@ -178,6 +184,8 @@ def test_batched_runs_equal_separate_runs(objective):
     assert runs[0].cost[-1] != runs[1].cost[-1]
 
 
+# slow: test_cma_es_lowers_the_training_cost_and_counts_its_budget runs CMA-ES on the objective
+@pytest.mark.slow
 def test_cma_es_tells_what_it_evaluated_and_caps_its_step(objective, cost_fn):
     """Issue 17: candidates are projected into the box, evaluated and told there (so every
     recorded gain set is inside the box), the step size never exceeds the cap (a quarter of

@@ -381,6 +381,9 @@ def _facing_pumas(n_steps=40):
     return sc, scenarios.arm_pair(sc), right_arm, q_right, target
 
 
+# slow: two Pandas run alike in both engines above; the facing pair's placement (arm_pair) is
+# checked by test_mujoco's forward kinematics of the MJCF bodies
+@pytest.mark.slow
 def test_facing_arms_of_two_models_run_alike_in_both_engines():
     """Per-arm models (``right_arm``) and base poses (``base_yaw``, ``right_base_offset``):
     the yaw turns the right arm's whole chain in the world; the hands start p* apart along
