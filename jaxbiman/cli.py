@@ -532,9 +532,10 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--effort-weight", type=float, default=1e-4,
                     help="weight of the effort rate (per N^2 m^2) in the robust cost, whose "
                          "tracking term is the RMS pose error in mm")
-    tu.add_argument("--engine", default="reference", choices=["fast", "reference"],
-                    help="engine of the batched rollouts (fast: 4x faster updates at 64 "
-                         "conditions, 1.4x at 16; its gradient compiles in ~1.5 min)")
+    tu.add_argument("--engine", default="auto", choices=["auto", "fast", "reference"],
+                    help="engine of the batched rollouts (auto: the fast engine's gradient "
+                         "where its faster updates pay for its longer compile, else the "
+                         "reference; same numbers)")
     tu.add_argument("--updates", type=_positive_int, default=20, help="gradient updates")
     tu.add_argument("--steps", type=_positive_int, default=None, help=argparse.SUPPRESS)
     tu.add_argument("--lr", type=_positive_float, default=0.05,

@@ -190,11 +190,14 @@ def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
             progress(f"generation {g + 1:3d}/{generations}: {text}  ({elapsed:.1f} s, about "
                      f"{left:.0f} s left)")
     seconds = time.perf_counter() - t0
+    # the population is one vmapped batch, where "auto" runs the fast engine (simulate.evaluate)
+    engine = "fast" if objective.engine == "auto" else objective.engine
     forward = objective.steps_per_evaluation * (1 + population * np.arange(generations + 1))
     costs, means, stds = np.stack(costs), np.stack(means), np.stack(stds)
     return [TuneResult(objective.scenario(best[r]), costs[:, r],
                        {p: np.stack(v)[:, r] for p, v in history.items()}, seconds / n_runs,
                        compile_seconds, forward_steps=forward,
                        backward_steps=np.zeros_like(forward), method="cma-es",
-                       trace={"population_mean": means[:, r], "sigma": stds[:, r]})
+                       trace={"population_mean": means[:, r], "sigma": stds[:, r]},
+                       engine=engine)
             for r in range(n_runs)]

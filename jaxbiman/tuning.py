@@ -19,10 +19,10 @@ import optax
 from . import executables
 from .metrics import Summary
 from .scenarios import Scenario, get_path, set_path, validate
-from .simulate import evaluate
+from .simulate import ENGINES, evaluate
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
-           "log_gains", "with_gains", "positive_gains",
+           "gradient_engine", "FAST_GRADIENT_FROM", "log_gains", "with_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
            "EFFORT_WEIGHT", "FAILURE_PENALTY"]
@@ -254,6 +254,7 @@ class TuneResult:
     backward_steps: np.ndarray | None = None  # (K,) of those also run backward (gradients)
     method: str = "adam"
     trace: dict = dataclasses.field(default_factory=dict)  # method-specific (K,) series
+    engine: str | None = None  # simulate engine the rollouts ran on ("reference" or "fast")
 
     def budget(self, backward_cost: float) -> np.ndarray:
         """(K,) cumulative cost in forward-step equivalents: forward + ``backward_cost`` x
@@ -305,7 +306,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     theta = {p: v[0] for p, v in theta.items()}
     return TuneResult(with_gains(base, theta), costs[:, 0],
                       {p: v[:, 0] for p, v in history.items()}, seconds, compile_seconds,
-                      forward_steps=done, backward_steps=done)
+                      forward_steps=done, backward_steps=done, engine="reference")
 
 
 #: every positive gain of the controller, the paths :func:`sensitivity` differentiates by default.
@@ -436,6 +437,27 @@ def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
     return sc, in_axes
 
 
+
+#: the work of a batched descent (gradient evaluations x rollouts x control steps each) from
+#: which ``engine="auto"`` takes the fast engine's gradient. Measured side by side (2 cores,
+#: float64, benchmarks/tuning_engines.md): at 16 rollouts x 4,800 steps the fast gradient runs
+#: an update 2.2x faster but compiles 5x longer (267 s against 50 s), so it pays from about 8
+#: updates there; below this much work the reference's shorter compile wins.
+FAST_GRADIENT_FROM = 1_000_000
+
+
+def gradient_engine(engine: str, evaluations: int, rollouts: int, n_steps: int) -> str:
+    """The engine whose batched gradient finishes a descent first: ``engine`` itself unless it
+    is "auto", then "fast" when ``evaluations`` (value-and-gradient calls) x ``rollouts`` (the
+    vmapped batch: runs x conditions) x ``n_steps`` reaches :data:`FAST_GRADIENT_FROM`, else
+    "reference". Both engines give the same numbers (tests/test_tuning.py)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r} is not allowed: one of {ENGINES}")
+    if engine != "auto":
+        return engine
+    return "fast" if evaluations * rollouts * n_steps >= FAST_GRADIENT_FROM else "reference"
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobustObjective:
     """The training cost of robust tuning, as a function of the log-gains at ``paths``:
@@ -455,7 +477,7 @@ class RobustObjective:
     cvar: float | None = None  # None: mean over the batch; alpha: mean of the worst alpha B
     effort_weight: float = EFFORT_WEIGHT  # weight of the effort rate (per N^2 m^2), robust_cost
     bounds: dict | None = None  # {path: (low, high)} box for some gains, 0 < low <= gain
-    engine: str = "reference"  # simulate.ENGINES: the reference compiles its gradient fast
+    engine: str = "auto"  # simulate.ENGINES; auto: gradient_engine() for descents, fast else
     checkpoint: bool = True  # jax.checkpoint on the scan body: memory flat in the horizon
 
     def __post_init__(self):
@@ -471,6 +493,8 @@ class RobustObjective:
                              f"training condition")
         if self.cvar is not None and not 0.0 < self.cvar <= 1.0:
             raise ValueError(f"{who}: cvar = {self.cvar!r} is out of range: allowed (0, 1]")
+        if self.engine not in ENGINES:
+            raise ValueError(f"{who}: engine = {self.engine!r} is not allowed: one of {ENGINES}")
         if not (np.isfinite(self.effort_weight) and self.effort_weight >= 0):
             raise ValueError(f"{who}: effort_weight = {self.effort_weight!r} is out of range: "
                              f"allowed finite >= 0")
@@ -548,7 +572,7 @@ class RobustObjective:
 def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
                 learning_rate: float = 0.05, cvar: float | None = None,
                 effort_weight: float = EFFORT_WEIGHT, optimizer=None, progress=None,
-                bounds: dict | None = None, engine: str = "reference") -> TuneResult:
+                bounds: dict | None = None, engine: str = "auto") -> TuneResult:
     """Tune the gains at ``paths`` over a batch of conditions by gradient descent.
 
     Args:
@@ -563,9 +587,9 @@ def tune_robust(base: Scenario, paths, train: dict, *, steps: int = 20,
         cvar: None (mean over the batch) or alpha for the mean of the worst alpha-fraction.
         effort_weight: weight of the effort rate in :func:`robust_cost`.
         bounds: optional box for some gains, as for :func:`tune`.
-        engine: simulate engine of the rollouts (same numbers; the fast one runs an update 4x
-            faster at 64 conditions, 1.4x at 16, but compiles its gradient in about 1.5 min
-            instead of 13 s).
+        engine: simulate engine of the rollouts (the same numbers either way): "auto" takes
+            the fast engine's gradient where it pays for its longer compile over the
+            ``steps`` updates (:func:`gradient_engine`), else the reference.
 
     The batch runs under ``vmap`` inside one ``value_and_grad`` with ``jax.checkpoint`` on the
     scan body, so memory stays bounded on long horizons (:class:`RobustObjective`).
@@ -620,13 +644,18 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
     schedule = optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.1)
     opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam(),
                                    optax.scale_by_schedule(schedule), optax.scale(-1.0))
+    engine = gradient_engine(objective.engine, steps + 1, n_runs * objective.conditions,
+                             objective.base.n_steps)
+    if engine != objective.engine:
+        objective = dataclasses.replace(objective, engine=engine)
     grad_fn = jax.value_and_grad(objective.cost)
     start = theta
     theta, costs, history, seconds, compile_seconds, trace = _descend(
         "tune_robust", jax.vmap(grad_fn), theta, args=(trains,), steps=steps, opt=opt,
         scales=rates, log_bounds=objective.log_bounds, progress=progress, reject=reject,
         compiling=f"compiling the batched gradient ({n_runs} run(s) x {objective.conditions} "
-                  f"conditions x {objective.base.n_steps} steps) ...", label="batch cost")
+                  f"conditions x {objective.base.n_steps} steps, {engine} engine) ...",
+        label="batch cost")
     done = objective.steps_per_evaluation * np.arange(1, steps + 2)
     history = _exact_start(history, objective.base, start, objective.theta0())
     best = np.argmin(costs, axis=0)  # (R,) the best iterate of each run
@@ -636,7 +665,7 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
                        compile_seconds, forward_steps=done, backward_steps=done,
                        method="adam" if reject is None else "adam+reject",
                        trace={"learning_rate": trace["scale"][:, r],
-                              "rejected": trace["rejected"][:, r]})
+                              "rejected": trace["rejected"][:, r]}, engine=engine)
             for r in range(n_runs)]
 
 

@@ -240,7 +240,7 @@ def result_doc(res: TuneResult, backward_cost: float) -> dict:
             "backward_steps": res.backward_steps.tolist(),
             "budget": res.budget(backward_cost).tolist(), "seconds": res.seconds,
             "params": {p: v.tolist() for p, v in res.params.items()},
-            "compile_seconds": res.compile_seconds,
+            "compile_seconds": res.compile_seconds, "engine": res.engine,
             **{k: np.asarray(v).tolist() for k, v in res.trace.items()}}
 
 
@@ -293,7 +293,7 @@ def _result_from_doc(doc: dict, scenario) -> TuneResult:
                       {p: np.asarray(v) for p, v in doc["params"].items()}, doc["seconds"],
                       doc["compile_seconds"], forward_steps=np.asarray(doc["forward_steps"]),
                       backward_steps=np.asarray(doc["backward_steps"]), method=doc["method"],
-                      trace=trace)
+                      trace=trace, engine=doc.get("engine"))
 
 
 def load_study(out) -> tuple[dict, list | None]:
@@ -438,6 +438,7 @@ def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(
                          "forward_steps": float(res.forward_steps[last]),
                          "backward_steps": float(res.backward_steps[last]),
                          "seconds": res.seconds * last / max(len(res.cost) - 1, 1),
+                         "compile_seconds": res.compile_seconds, "engine": res.engine,
                          "gains": gains, "cost_history": res.cost.tolist(),
                          "budget_history": res.budget(backward_cost).tolist(),
                          **({"sigma_history": res.trace["sigma"].tolist()}
@@ -561,16 +562,18 @@ def format_replicated(study: dict, title: str = "") -> str:
              "run's result is its best gain set within the budget (CMA-ES: best candidate; "
              "gradient: best iterate). Mean ± sample standard deviation over the runs.", "",
              "| method | runs | budget (forward-step equivalents) | forward steps | backward "
-             "steps | training cost | wall time per run (s; its share of the batched call) |",
-             "|---|---|---|---|---|---|---|"]
+             "steps | training cost | wall time per run (s; its share of the batched call) | "
+             "compile (s, once for all runs) | engine |",
+             "|---|---|---|---|---|---|---|---|---|"]
     start = {r["draw"]: r["initial_cost"] for r in runs if r["seed"] == 0}  # per draw
-    lines.append(f"| paper gains | - | - | - | - | {_spread(list(start.values()))} | - |")
+    lines.append(f"| paper gains | - | - | - | - | {_spread(list(start.values()))} | - | - | - |")
     for method in dict.fromkeys(r["method"] for r in runs):
         rs = [r for r in runs if r["method"] == method]
         lines.append(f"| {method} | {len(rs)} | {_spread([r['budget'] for r in rs])} | "
                      f"{rs[0]['forward_steps']:.3g} | {rs[0]['backward_steps']:.3g} | "
                      f"{_spread([r['train_cost'] for r in rs])} | "
-                     f"{_spread([r['seconds'] for r in rs])} |")
+                     f"{_spread([r['seconds'] for r in rs])} | "
+                     f"{_f(rs[0].get('compile_seconds'), '.0f')} | {rs[0].get('engine') or '-'} |")
     for group, paper in study["paper"].items():
         lines += ["", f"**Held out: {group}** ({paper['conditions']} conditions; errors and "
                   "effort over the completed runs, then mean ± std over the tuning runs)", "",

@@ -1,6 +1,7 @@
 """Robust tuning (issue 10): the batched objective, its gradient, CMA-ES on the same objective,
 held-out checks and the CLI's tuned.json round trip. Short horizons throughout."""
 
+import dataclasses
 import json
 
 import jax
@@ -20,7 +21,9 @@ def objective():
     base = jb.paper_scenario("hybrid_external", n_steps=60)
     train = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3,
                       seed=0)
-    return tuning.RobustObjective(base, PATHS, train)
+    # the reference engine: it compiles these short gradients in seconds (test_kernels checks
+    # that the engines agree, test_auto_engine_* which one "auto" takes)
+    return tuning.RobustObjective(base, PATHS, train, engine="reference")
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +178,8 @@ def test_batched_runs_equal_separate_runs(objective):
                                trains=trains)
     assert not np.allclose(starts["controller.kappa"][0], starts["controller.kappa"][1])
     for r, lr in enumerate((0.05, 0.2)):
-        obj = tuning.RobustObjective(objective.base, PATHS, {p: v[r] for p, v in trains.items()})
+        obj = tuning.RobustObjective(objective.base, PATHS, {p: v[r] for p, v in trains.items()},
+                                     engine="reference")
         alone = tuning.descend_runs(obj, steps=2, learning_rates=[lr],
                                     starts={p: v[r:r + 1] for p, v in starts.items()})[0]
         np.testing.assert_allclose(runs[r].cost, alone.cost, rtol=1e-10)
@@ -196,7 +200,8 @@ def test_cma_es_tells_what_it_evaluated_and_caps_its_step(objective, cost_fn):
     base = objective.base
     bounds = {p: (np.asarray(get_path(base, p)) / 1.5, np.asarray(get_path(base, p)) * 1.5)
               for p in PATHS}
-    boxed = tuning.RobustObjective(base, PATHS, objective.train, bounds=bounds)
+    boxed = tuning.RobustObjective(base, PATHS, objective.train, bounds=bounds,
+                                   engine="reference")
     runs = cmaes.tune_cma_runs(boxed, generations=3, population=4, sigmas=[2.0, 2.0],
                                seeds=[0, 1])
     cap = 2 * np.log(1.5) / 4
@@ -236,6 +241,21 @@ def test_heldout_table_batches_scenarios_and_reports_kappa_free_errors(objective
     assert "pose error" in tuning_study.format_heldout({"held": table})
 
 
+def test_auto_engine_takes_the_fast_gradient_only_where_it_repays_its_compile(objective):
+    """tuning.gradient_engine: "auto" is the fast engine from FAST_GRADIENT_FROM element-steps
+    of gradient work on (tune_robust's 20 updates at 16 conditions x the paper horizon), the
+    reference below; an explicit engine is kept; an unknown one is refused by name."""
+    ge, big = tuning.gradient_engine, tuning.FAST_GRADIENT_FROM
+    assert ge("auto", 21, 16, 4800) == "fast"
+    assert ge("auto", 7, 3, 60) == "reference"
+    assert ge("auto", 1, 1, big) == "fast" and ge("auto", 1, 1, big - 1) == "reference"
+    assert ge("fast", 1, 1, 1) == "fast" and ge("reference", 10**3, 10**3, 10**3) == "reference"
+    with pytest.raises(ValueError, match="engine = 'turbo' is not allowed: one of"):
+        ge("turbo", 1, 1, 1)
+    with pytest.raises(ValueError, match="RobustObjective: engine = 'turbo'"):
+        tuning.RobustObjective(objective.base, PATHS, objective.train, engine="turbo")
+
+
 def test_step_rejection_goes_back_to_the_best_iterate_with_half_the_step(objective):
     """descend_runs(reject=...): an iterate costlier than the run's best (here: any increase)
     is undone, the run restarts from its best iterate with half the step, and the returned
@@ -251,6 +271,34 @@ def test_step_rejection_goes_back_to_the_best_iterate_with_half_the_step(objecti
     for p in PATHS:
         np.testing.assert_allclose(np.asarray(get_path(res.scenario, p)), res.params[p][k],
                                    rtol=1e-12)
-    plain = tuning.descend_runs(objective, steps=6, learning_rates=[8.0])[0]
+    # engine="auto" (the default): far too little work to repay the fast gradient's compile
+    plain = tuning.descend_runs(dataclasses.replace(objective, engine="auto"), steps=6,
+                                learning_rates=[8.0])[0]
+    assert res.engine == plain.engine == "reference"
     assert plain.method == "adam" and not plain.trace["rejected"].any()
     np.testing.assert_allclose(plain.cost[:2], res.cost[:2], rtol=1e-12)  # same first step
+
+
+def test_replicated_study_table_reports_compile_time_and_engine_beside_wall_time():
+    """format_replicated on the stored study (docs/tuning/main.json, written before runs
+    carried their compile time and engine): those cells read "-"; once a run carries them,
+    its method's row shows them beside the budget and the wall time."""
+    import pathlib
+
+    def method_rows(study):
+        lines = tuning_study.format_replicated(study).splitlines()
+        at = next(i for i, line in enumerate(lines) if line.startswith("| method |"))
+        assert "wall time per run" in lines[at]
+        assert lines[at].endswith("| compile (s, once for all runs) | engine |")
+        rows = lines[at + 2: lines.index("", at)]
+        return {line.split("|")[1].strip(): line for line in rows}
+
+    doc = json.loads((pathlib.Path(__file__).parents[1] / "docs/tuning/main.json").read_text())
+    rows = method_rows(doc)
+    assert rows["gradient"].endswith("| - | - |") and rows["paper gains"].endswith("| - | - |")
+    for run in doc["runs"]:
+        run.update(compile_seconds=267.4 if run["method"] == "gradient" else 68.7,
+                   engine="fast")
+    rows = method_rows(doc)
+    assert rows["gradient"].endswith("| 267 | fast |")
+    assert rows["cma-es"].endswith("| 69 | fast |")

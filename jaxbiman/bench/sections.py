@@ -236,7 +236,8 @@ def bench_robust_update(cfg: Config, progress) -> dict:
                          cfg.grad_batch, seed=0)
     out = {"batch": cfg.grad_batch, "control_steps": sc.n_steps, "gains": list(ROBUST_PATHS)}
     for checkpoint in (True, False):
-        objective = RobustObjective(sc, ROBUST_PATHS, train, checkpoint=checkpoint)
+        objective = RobustObjective(sc, ROBUST_PATHS, train, checkpoint=checkpoint,
+                                    engine="reference")
         theta = objective.theta0()
         passes = (("forward", objective), ("update", jax.value_and_grad(objective)))
         for name, fn in passes:
