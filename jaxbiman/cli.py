@@ -15,16 +15,22 @@ CACHE_DIR = Path(os.environ.get("JAXBIMAN_CACHE", Path.home() / ".cache" / "jaxb
 def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR) -> None:
     """Process-wide JAX set-up of the command line, done before any computation: float64, one
     XLA:CPU device per core (``cpu_devices``, default all cores; sweeps shard their batch over
-    them) and the persistent compilation cache. A library user does the same with
-    ``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` right after ``import jax``.
-    Where JAX has started already (e.g. the CLI called from a test), the device count stays."""
+    them), every scan compiled as one kernel (:func:`jaxbiman.kernels.xla.one_kernel_loops`,
+    unless ``XLA_FLAGS`` sets XLA's backend options itself) and the persistent compilation
+    cache. A library user does the same with ``jax.config.update("jax_num_cpu_devices",
+    os.cpu_count())`` and ``one_kernel_loops()`` right after ``import jax``. Where JAX has
+    started already (e.g. the CLI called from a test), the device count and flags stay."""
     import jax
+
+    from .kernels import xla
 
     jax.config.update("jax_enable_x64", True)
     try:
         jax.config.update("jax_num_cpu_devices", cpu_devices or os.cpu_count() or 1)
     except RuntimeError:  # backends initialised before us: keep what the process has
         pass
+    else:
+        xla.one_kernel_loops()
     if cache_dir:
         jax.config.update("jax_compilation_cache_dir", str(cache_dir))
 

@@ -22,7 +22,8 @@ from .scenarios import Scenario, get_path, set_path, validate
 from .simulate import ENGINES, evaluate
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
-           "gradient_engine", "FAST_GRADIENT_FROM", "log_gains", "with_gains", "positive_gains",
+           "gradient_engine", "FAST_GRADIENT_BATCH", "FAST_GRADIENT_WORK", "log_gains",
+           "with_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
            "EFFORT_WEIGHT", "FAILURE_PENALTY"]
@@ -438,24 +439,30 @@ def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
 
 
 
-#: the work of a batched descent (gradient evaluations x rollouts x control steps each) from
-#: which ``engine="auto"`` takes the fast engine's gradient. Measured side by side (2 cores,
-#: float64, benchmarks/tuning_engines.md): at 16 rollouts x 4,800 steps the fast gradient runs
-#: an update 2.2x faster but compiles 5x longer (267 s against 50 s), so it pays from about 8
-#: updates there; below this much work the reference's shorter compile wins.
-FAST_GRADIENT_FROM = 1_000_000
+#: ``engine="auto"`` takes the fast engine's gradient for a batch of at least this many
+#: rollouts per call, and only over at least :data:`FAST_GRADIENT_WORK` update-steps. Measured
+#: side by side on 2 cores, float64, 4,800 steps (benchmarks/gradient_routes.md): an update of
+#: the fast engine costs about the same at 4 rollouts as at 16 (its ~3,000 scalar kernels per
+#: step are launch-bound), 1.8x the reference's at 4 and 0.46x at 16, and its gradient
+#: compiles 5-7x longer (267-298 s against 42-50 s on that VM).
+FAST_GRADIENT_BATCH = 16
+#: value-and-gradient calls x control steps per rollout from which the fast gradient's faster
+#: updates repay its longer compile (at 16 rollouts x 4,800 steps: about 8 updates).
+FAST_GRADIENT_WORK = 50_000
 
 
 def gradient_engine(engine: str, evaluations: int, rollouts: int, n_steps: int) -> str:
     """The engine whose batched gradient finishes a descent first: ``engine`` itself unless it
-    is "auto", then "fast" when ``evaluations`` (value-and-gradient calls) x ``rollouts`` (the
-    vmapped batch: runs x conditions) x ``n_steps`` reaches :data:`FAST_GRADIENT_FROM`, else
-    "reference". Both engines give the same numbers (tests/test_tuning.py)."""
+    is "auto", then "fast" for ``rollouts`` (the vmapped batch of one call: runs x conditions)
+    >= :data:`FAST_GRADIENT_BATCH` and ``evaluations`` (value-and-gradient calls) x
+    ``n_steps`` >= :data:`FAST_GRADIENT_WORK`, else "reference". Both engines give the same
+    numbers (tests/test_kernels.py)."""
     if engine not in ENGINES:
         raise ValueError(f"engine = {engine!r} is not allowed: one of {ENGINES}")
     if engine != "auto":
         return engine
-    return "fast" if evaluations * rollouts * n_steps >= FAST_GRADIENT_FROM else "reference"
+    pays = rollouts >= FAST_GRADIENT_BATCH and evaluations * n_steps >= FAST_GRADIENT_WORK
+    return "fast" if pays else "reference"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

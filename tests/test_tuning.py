@@ -242,13 +242,16 @@ def test_heldout_table_batches_scenarios_and_reports_kappa_free_errors(objective
 
 
 def test_auto_engine_takes_the_fast_gradient_only_where_it_repays_its_compile(objective):
-    """tuning.gradient_engine: "auto" is the fast engine from FAST_GRADIENT_FROM element-steps
-    of gradient work on (tune_robust's 20 updates at 16 conditions x the paper horizon), the
-    reference below; an explicit engine is kept; an unknown one is refused by name."""
-    ge, big = tuning.gradient_engine, tuning.FAST_GRADIENT_FROM
+    """tuning.gradient_engine: "auto" is the fast engine from FAST_GRADIENT_BATCH rollouts per
+    call and FAST_GRADIENT_WORK update-steps on (tune_robust's 20 updates at 16 conditions x
+    the paper horizon), the reference below either; an explicit engine is kept; an unknown one
+    is refused by name."""
+    ge, batch, work = tuning.gradient_engine, tuning.FAST_GRADIENT_BATCH, tuning.FAST_GRADIENT_WORK
     assert ge("auto", 21, 16, 4800) == "fast"
     assert ge("auto", 7, 3, 60) == "reference"
-    assert ge("auto", 1, 1, big) == "fast" and ge("auto", 1, 1, big - 1) == "reference"
+    assert ge("auto", 1000, 4, 4800) == "reference"  # small batch: never faster
+    assert ge("auto", 1, batch, work) == "fast" and ge("auto", 1, batch - 1, work) == "reference"
+    assert ge("auto", 1, batch, work - 1) == "reference"
     assert ge("fast", 1, 1, 1) == "fast" and ge("reference", 10**3, 10**3, 10**3) == "reference"
     with pytest.raises(ValueError, match="engine = 'turbo' is not allowed: one of"):
         ge("turbo", 1, 1, 1)

@@ -48,8 +48,9 @@ def format_table(results: dict) -> str:
            f"CPUs usable; Python {env['python']}, jax {env['jax']} (jaxlib {env['jaxlib']}), "
            f"backend {env['backend']}, dtype {env['dtype']}; "
            f"pinocchio {env['pinocchio'] or 'not installed'}; "
-           f"mujoco {env.get('mujoco') or 'not installed'}. Times: median of the repeats "
-           "after a warm-up."]
+           f"mujoco {env.get('mujoco') or 'not installed'}; XLA_FLAGS "
+           f"`{env.get('xla_flags') or '(none)'}`. Times: median of the repeats after a "
+           "warm-up."]
 
     r = results.get("rollout")
     if r:

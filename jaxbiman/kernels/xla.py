@@ -19,14 +19,52 @@ before them the default emitters took 5 minutes to compile one rollout). Measure
 without. The cut changes no value; ``enabled = False`` switches it off, which
 ``tests/test_kernels.py`` uses to check that values are unchanged and that the cut survives
 XLA's simplifier.
+
+:func:`one_kernel_loops` is the other trick, process-wide. XLA:CPU's thunk runtime runs a loop
+body kernel by kernel, dispatching each one (0.2-0.6 us a kernel measured here); a loop whose
+estimated traffic per iteration is under ``xla_cpu_small_while_loop_byte_threshold`` (1,024
+bytes by default, jaxlib 0.7-0.11) is compiled instead as one kernel, as the runtime before the
+thunks did. At 400 kB the rollout of one scenario is one kernel on either engine and a batch of
+4 is not: measured one paper rollout at a time, the fast engine ran 21-24x faster and the
+reference about 2-3x, with compiles 1.3-1.7x longer (``benchmarks/gradient_routes.md``).
+Batches stay kernel by kernel on purpose: as one kernel a batch of 16 took over 3 minutes to
+compile and one of 1,024 over 5, against about a minute kernel by kernel. It is an XLA_FLAGS
+entry, read once when JAX starts its CPU backend, so the command line sets it
+(``cli.configure_jax``), never an import.
 """
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 
-__all__ = ["cut", "enabled", "token", "advance"]
+__all__ = ["cut", "enabled", "token", "advance", "ONE_KERNEL_LOOPS", "one_kernel_loops",
+           "with_one_kernel_loops"]
+
+#: the XLA_FLAGS entry that compiles each loop under 400 kB of traffic per iteration (the
+#: rollout of one scenario on either engine; not a batch of 4) as one kernel.
+ONE_KERNEL_LOOPS = ("--xla_backend_extra_options="
+                    "xla_cpu_small_while_loop_byte_threshold=400000")
+
+
+def with_one_kernel_loops(flags: str) -> str:
+    """``flags`` (an XLA_FLAGS value) with :data:`ONE_KERNEL_LOOPS` added, unless they set XLA's
+    backend extra options already (a user's own setting is kept as it is)."""
+    if "xla_backend_extra_options" in flags:
+        return flags
+    return f"{flags} {ONE_KERNEL_LOOPS}".strip()
+
+
+def one_kernel_loops() -> bool:
+    """Add :data:`ONE_KERNEL_LOOPS` to this process's ``XLA_FLAGS`` (and so to its
+    subprocesses'). It takes effect only if JAX has not started its CPU backend yet (before
+    the first computation or device query). Returns whether ``XLA_FLAGS`` changed."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    new = with_one_kernel_loops(flags)
+    os.environ["XLA_FLAGS"] = new
+    return new != flags
 
 #: switch the fusion cuts off (to measure what they buy, or if a JAX release breaks them).
 enabled = True

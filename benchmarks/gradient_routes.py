@@ -1,0 +1,428 @@
+"""Routes to the tuning gradient, measured side by side in one run (issue 21, goals 3-5).
+
+Three parts, each written into ``gradient_routes.json`` as soon as it is measured (a part run
+again replaces its own entry), and all of them rendered into ``gradient_routes.md``:
+
+* ``engines``: one robust tuning update (``value_and_grad`` of the RobustObjective, the 19
+  log-gains of sweeps/tune_robust.py, reverse mode with ``jax.checkpoint`` per step) and one
+  batched forward, on the reference and the fast engine, at each batch: compile and run time,
+  the update over its forward, and the number of updates from which the fast engine's faster
+  updates repay its longer compile (what ``tuning.gradient_engine`` decides on);
+* ``forward-mode``: the same gradient by forward mode (``jax.jacfwd``: the 19 tangents vmapped,
+  no tape) beside reverse mode, on the fast engine;
+* ``thunks``: one paper rollout on each engine: the XLA:CPU thunks (top-level HLO
+  instructions) its compiled step runs, the time per step and per thunk, and the cost of a
+  ``lax.scan`` step that does almost nothing;
+* ``compile-options``: the fast gradient compiled under XLA options that trade run time for
+  compile time (LLVM's expensive passes off, backend optimisation level 0);
+* ``batched``: the batched fast engine's step: its thunks and the array elements they write
+  per batch element and step.
+
+    python benchmarks/gradient_routes.py [--part thunks,batched,engines,forward-mode,
+        compile-options]
+        [--batches 4,16] [--steps 4800] [--fm-batch 4] [--fm-steps 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import pathlib
+import re
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxbiman as jb  # noqa: E402
+from jaxbiman import simulate, sweep, tuning  # noqa: E402
+from jaxbiman.bench.config import QUICK  # noqa: E402
+from jaxbiman.bench.sections import ROBUST_PATHS, batch_subprocess  # noqa: E402
+from jaxbiman.bench.timing import compile_timed, cpu_model, memory  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+PUSH_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)}
+UPDATES = 20  # tune_robust's default number of updates: the gradient_engine row uses it
+
+
+def _run_s(compiled, *args) -> float:
+    """Wall time of one call of an AOT-compiled function (no warm-up is needed after AOT)."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    return time.perf_counter() - t0
+
+
+def _objective(batch: int, steps: int, engine: str):
+    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
+    return tuning.RobustObjective(sc, ROBUST_PATHS, sweep.sample(PUSH_BOX, batch, seed=0),
+                                  engine=engine)
+
+
+def _timed(fn, theta) -> dict:
+    compiled, compile_s = compile_timed(jax.jit(fn), theta)
+    mem = memory(compiled) or {}
+    return {"compile_s": compile_s, "run_s": _run_s(compiled, theta),
+            "temp_mib": mem.get("temp_size_in_bytes", 0) / 2 ** 20}
+
+
+def part_engines(batches, steps, show):
+    """Yields one row per batch as soon as it is measured."""
+    for batch in batches:
+        row = {"batch": batch, "steps": steps}
+        for engine in ("reference", "fast"):
+            obj = _objective(batch, steps, engine)
+            theta = obj.theta0()
+            for name, fn in (("forward", obj), ("update", jax.value_and_grad(obj))):
+                show(f"engines: {engine} {name}, {batch} x {steps}")
+                row[f"{engine}_{name}"] = _timed(fn, theta)
+            row[f"{engine}_ratio"] = (row[f"{engine}_update"]["run_s"]
+                                      / row[f"{engine}_forward"]["run_s"])
+        ref, fast = row["reference_update"], row["fast_update"]
+        saved = ref["run_s"] - fast["run_s"]
+        row["break_even_updates"] = ((fast["compile_s"] - ref["compile_s"]) / saved
+                                     if saved > 0 else None)
+        row["auto_pick"] = tuning.gradient_engine("auto", UPDATES + 1, batch, steps)
+        yield row
+
+
+def part_forward_mode(batch, steps, show) -> dict:
+    obj = _objective(batch, steps, "fast")
+    theta = obj.theta0()
+    out = {"batch": batch, "steps": steps, "engine": "fast",
+           "gains": int(sum(v.size for v in theta.values()))}
+    for name, fn in (("forward", obj), ("reverse", jax.value_and_grad(obj)),
+                     ("forward_mode", jax.jacfwd(obj))):
+        show(f"forward-mode: {name}, {batch} x {steps}")
+        out[name] = _timed(fn, theta)
+    for name in ("reverse", "forward_mode"):
+        out[f"{name}_ratio"] = out[name]["run_s"] / out["forward"]["run_s"]
+    return out
+
+
+#: XLA options that trade run time for compile time, tried on the fast gradient
+COMPILE_OPTIONS = {
+    "default": None,
+    "LLVM's expensive passes off": {"xla_llvm_disable_expensive_passes": True},
+    "backend optimisation level 0": {"xla_backend_optimization_level": 0},
+    "both": {"xla_llvm_disable_expensive_passes": True, "xla_backend_optimization_level": 0},
+}
+
+
+def part_compile_options(batch, steps, show) -> list:
+    """The fast engine's update compiled under each of :data:`COMPILE_OPTIONS`: compile and
+    run time, and its largest difference from the default's gradient (relative)."""
+    obj = _objective(batch, steps, "fast")
+    theta = obj.theta0()
+    lowered = jax.jit(jax.value_and_grad(obj)).lower(theta)
+    rows, first = [], None
+    for label, options in COMPILE_OPTIONS.items():
+        show(f"compile options: {label}, {batch} x {steps}")
+        t0 = time.perf_counter()
+        compiled = lowered.compile(compiler_options=options)
+        compile_s = time.perf_counter() - t0
+        _run_s(compiled, theta)
+        run_s = min(_run_s(compiled, theta) for _ in range(2))
+        grad = np.concatenate([np.ravel(g) for g in jax.tree_util.tree_leaves(
+            compiled(theta)[1])])
+        first = grad if first is None else first
+        rows.append({"options": label, "flags": options, "compile_s": compile_s,
+                     "run_s": run_s, "max_rel_diff": float(np.max(np.abs(grad - first))
+                                                           / np.max(np.abs(first)))})
+    return rows
+
+
+# ---------------------------------------------------------------------------------- thunks
+
+FREE = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
+
+
+def _computations(text: str) -> dict:
+    comps, name = {}, None
+    for line in text.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{\s*$", line)
+        if head and not line.startswith(" "):
+            name, comps[head.group(1)] = head.group(1), []
+        elif line.startswith("}"):
+            name = None
+        elif name is not None and "=" in line:
+            comps[name].append(line.strip())
+    return comps
+
+
+def _opcode(line: str) -> str:
+    rhs = line.split("=", 1)[1].strip()
+    m = re.match(r"^(?:\([^)]*\)|[\w\[\]{},:\d ]+?)\s+([\w\-]+)\(", rhs)
+    return m.group(1) if m else rhs.split("(")[0].split()[-1]
+
+
+def _thunks(comps: dict, name: str) -> collections.Counter:
+    """Top-level instructions of computation ``name`` (free ones left out), descending into
+    the bodies of while loops, conditionals and calls."""
+    n = collections.Counter()
+    for line in comps.get(name, []):
+        op = _opcode(line)
+        if op in FREE:
+            continue
+        n[op] += 1
+        if op in ("while", "conditional", "call"):
+            subs = re.findall(r"(?:body|to_apply|true_computation|false_computation)=%?([\w.\-]+)",
+                              line)
+            for group in re.findall(r"branch_computations=\{([^}]*)\}", line):
+                subs += [s.strip().lstrip("%") for s in group.split(",")]
+            for sub in subs:
+                n += _thunks(comps, sub)
+    return n
+
+
+def _written(comps: dict, name: str) -> int:
+    """Array elements the thunks of computation ``name`` write (their outputs), descending
+    into loop bodies, conditionals and calls as :func:`_thunks` does."""
+    total = 0
+    for line in comps.get(name, []):
+        op = _opcode(line)
+        if op in FREE:
+            continue
+        lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
+        for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs):
+            total += int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+        for sub in re.findall(r"(?:body|to_apply|true_computation|false_computation)=%?([\w.\-]+)",
+                              line) if op in ("while", "conditional", "call") else []:
+            total += _written(comps, sub)
+    return total
+
+
+def _main_loop(compiled) -> tuple:
+    comps = _computations(compiled.as_text())
+    bodies = [m.group(1) for body in comps.values() for line in body
+              if _opcode(line) == "while" and (m := re.search(r"body=%?([\w.\-]+)", line))]
+    return comps, max(bodies, key=lambda b: sum(_thunks(comps, b).values()))
+
+
+def part_batched(batch: int, steps: int, show) -> dict:
+    """The batched fast engine at ``batch``: two-arm steps/s on every core (``bench``'s own
+    section-2 measurement, in a fresh process with one XLA:CPU device per core, which inherits
+    ``XLA_FLAGS``), and, compiled on one device here, its step's thunks and the array elements
+    they write per batch element (the memory traffic of PERFORMANCE.md's limits analysis)."""
+    cores = os.cpu_count() or 1
+    show(f"batched: fast engine, {batch} x {steps}, {cores} devices")
+    row = batch_subprocess(cores, [batch], steps, "fast", "float64", QUICK)[0]
+    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
+    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, batch)})
+    show(f"batched: counting the thunks of one device's step, {batch} x {steps}")
+    fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
+    compiled, _ = compile_timed(fn, batched)
+    comps, body = _main_loop(compiled)
+    return {"batch": batch, "steps": steps, "devices": row.get("devices"),
+            "compile_s": row.get("compile_s"), "steps_per_s": row.get("steps_per_s"),
+            "error": row.get("error"), "thunks_per_step": sum(_thunks(comps, body).values()),
+            "values_written_per_element_step": _written(comps, body) / batch}
+
+
+def part_thunks(show) -> dict:
+    sc = jb.paper_scenario("hybrid_external")
+    out = {"steps": sc.n_steps}
+    for engine in ("reference", "fast"):
+        show(f"thunks: one rollout, {engine} engine")
+        fn = jax.jit(lambda s, e=engine: simulate.evaluate(s, engine=e))
+        compiled, compile_s = compile_timed(fn, sc)
+        _run_s(compiled, sc)
+        run_s = min(_run_s(compiled, sc) for _ in range(3))
+        text = compiled.as_text()
+        comps, body = _main_loop(compiled)
+        step = _thunks(comps, body)
+        us = run_s / sc.n_steps * 1e6
+        out[engine] = {"compile_s": compile_s, "run_s": run_s, "steps_per_s": sc.n_steps / run_s,
+                       "us_per_step": us, "thunks_per_step": sum(step.values()),
+                       "us_per_thunk": us / sum(step.values()),
+                       "ops": dict(step.most_common(6)),
+                       "one_kernel": "xla_cpu_small_call" in text}
+
+    # tune's gradient: one unbatched rollout, the reference engine, d sum(rms eps) / d Q_Kx
+    show("thunks: the gradient of one rollout, reference engine")
+    qs = jnp.asarray(sc.controller.task.q_stiffness)
+
+    def loss(q, s):
+        s = s.replace(controller__task__q_stiffness=q)
+        return jnp.sum(simulate.evaluate(s, engine="reference").rms_tracking_error)
+
+    compiled, compile_s = compile_timed(jax.jit(jax.grad(loss)), qs, sc)
+    _run_s(compiled, qs, sc)
+    run_s = min(_run_s(compiled, qs, sc) for _ in range(3))
+    out["one_gradient"] = {"compile_s": compile_s, "run_s": run_s,
+                           "ratio": run_s / out["reference"]["run_s"],
+                           "one_kernel": "xla_cpu_small_call" in compiled.as_text()}
+
+    def idle(x):  # a step of one small fusion that XLA cannot fold away
+        return jax.lax.scan(lambda c, _: (jnp.sin(c) + 1e-3, None), x, None,
+                            length=100_000)[0]
+
+    x = jnp.ones(6)
+    compiled, _ = compile_timed(jax.jit(idle), x)
+    _run_s(compiled, x)
+    out["idle_scan_us_per_step"] = min(_run_s(compiled, x) for _ in range(3)) * 10
+    return out
+
+
+# ------------------------------------------------------------------------------- tables
+
+
+def _f(x, unit="s"):
+    return "-" if x is None else f"{x:.3g} {unit}".strip()
+
+
+def markdown(doc: dict) -> str:
+    lines = ["# Routes to the tuning gradient and the one-rollout speed (issue 21)", "",
+             f"Written by `python benchmarks/gradient_routes.py` ({doc.get('machine', '')}; "
+             "float64, one call each after an AOT compile, so single runs: the VM's "
+             "run-to-run spread is about ±15 %). Each section below is one setting of "
+             "`XLA_FLAGS`, measured in its own process.", ""]
+    for label, sub in doc.get("settings", {}).items():
+        lines += [f"# XLA_FLAGS: {label}", ""] + _tables(sub)
+    return "\n".join(lines)
+
+
+def _tables(doc: dict) -> list:
+    lines = []
+    if "engines" in doc:
+        lines += ["## One robust tuning update per engine", "",
+                  "`value_and_grad` of the RobustObjective, 19 log-gains, push conditions, "
+                  "`jax.checkpoint` per step; forward = the batch cost alone.", "",
+                  "| batch x steps | engine | forward compile / run | update compile / run "
+                  "| update / forward | XLA temp |", "|---|---|---|---|---|---|"]
+        for r in doc["engines"]:
+            for e in ("reference", "fast"):
+                f, u = r[f"{e}_forward"], r[f"{e}_update"]
+                lines.append(f"| {r['batch']} x {r['steps']} | {e} | {_f(f['compile_s'])} / "
+                             f"{_f(f['run_s'])} | {_f(u['compile_s'])} / {_f(u['run_s'])} | "
+                             f"{r[f'{e}_ratio']:.2f}x | {u['temp_mib']:.0f} MiB |")
+        lines += ["", "| batch x steps | speed of the fast update (reference time / fast "
+                  "time) | the fast engine "
+                  "repays its longer compile from | `gradient_engine` at "
+                  f"{UPDATES} updates |", "|---|---|---|---|"]
+        for r in doc["engines"]:
+            speed = r["reference_update"]["run_s"] / r["fast_update"]["run_s"]
+            be = r["break_even_updates"]
+            lines.append(f"| {r['batch']} x {r['steps']} | {speed:.2f}x | "
+                         f"{'never' if be is None else f'{be:.1f} updates'} | "
+                         f"{r['auto_pick']} |")
+        lines.append("")
+    if "forward_mode" in doc:
+        m = doc["forward_mode"]
+        lines += ["## Forward mode against reverse mode", "",
+                  f"Fast engine, {m['batch']} x {m['steps']} steps, {m['gains']} log-gains.", "",
+                  "| pass | compile | run | x forward | XLA temp |", "|---|---|---|---|---|"]
+        for name, label in (("forward", "forward (cost only)"),
+                            ("reverse", "reverse mode, checkpoint per step"),
+                            ("forward_mode", "forward mode (jacfwd)")):
+            r = m[name]
+            ratio = "1" if name == "forward" else f"{m[f'{name}_ratio']:.2f}"
+            lines.append(f"| {label} | {_f(r['compile_s'])} | {_f(r['run_s'])} | {ratio} | "
+                         f"{r['temp_mib']:.0f} MiB |")
+        lines.append("")
+    if "compile_options" in doc:
+        c = doc["compile_options"]
+        lines += ["## XLA compile options on the fast gradient", "",
+                  f"`value_and_grad` of the RobustObjective on the fast engine, {c['batch']} x "
+                  f"{c['steps']} steps, lowered once and compiled under each option set.", "",
+                  "| options | compile | run | gradient vs default (relative) |",
+                  "|---|---|---|---|"]
+        for r in c["rows"]:
+            lines.append(f"| {r['options']} | {_f(r['compile_s'])} | {_f(r['run_s'])} | "
+                         f"{r['max_rel_diff']:.1e} |")
+        lines.append("")
+    if "thunks" in doc:
+        t = doc["thunks"]
+        lines += ["## One rollout: what XLA:CPU runs per step", "",
+                  f"One paper rollout ({t['steps']} steps, metrics only). A thunk is one "
+                  "top-level instruction of the compiled step (a fusion, a copy, a loop), "
+                  "which XLA:CPU runs one after another.", "",
+                  "| engine | compile | two-arm steps/s | µs per step | thunks per step | "
+                  "µs per thunk | kinds |", "|---|---|---|---|---|---|---|"]
+        for e in ("reference", "fast"):
+            r = t[e]
+            kinds = ("one kernel (the loop is XLA:CPU's small call) of " if r.get("one_kernel")
+                     else "") + ", ".join(f"{k} {v}" for k, v in r["ops"].items())
+            lines.append(f"| {e} | {_f(r['compile_s'])} | {r['steps_per_s']:,.0f} | "
+                         f"{r['us_per_step']:.1f} | {r['thunks_per_step']} | "
+                         f"{r['us_per_thunk']:.2f} | {kinds} |")
+        if "one_gradient" in t:
+            g = t["one_gradient"]
+            lines += ["", f"The gradient of one rollout (reference engine, d sum(rms ε_x) / d "
+                      f"Q_Kx, what `tune` runs): compile {_f(g['compile_s'])}, run "
+                      f"{_f(g['run_s'])} = {g['ratio']:.2f}x its forward"
+                      f"{', one kernel' if g['one_kernel'] else ''}."]
+        lines += ["", f"A `lax.scan` step of one small fusion (sin of a 6-vector): "
+                  f"{t['idle_scan_us_per_step']:.2f} µs.", ""]
+    if "batched" in doc:
+        b = doc["batched"]
+        speed = (f"error: {b['error']}" if b.get("error") else
+                 f"{b['steps_per_s']:,.0f} two-arm steps/s on {b['devices']} devices (compile "
+                 f"{_f(b['compile_s'])})")
+        lines += ["## The batched step: what it writes", "",
+                  f"Fast engine, `vmap` over {b['batch']} vibration amplitudes, {b['steps']} "
+                  f"steps: {speed}; on one device, {b['thunks_per_step']} thunks per step, "
+                  "which write "
+                  f"{b['values_written_per_element_step']:,.0f} array elements per batch element "
+                  "per step (their outputs, read back by the next thunks).", ""]
+    return lines
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--part", default="engines,forward-mode,thunks")
+    p.add_argument("--batches", default="4,16")
+    p.add_argument("--steps", type=int, default=4800)
+    p.add_argument("--fm-batch", type=int, default=4)
+    p.add_argument("--fm-steps", type=int, default=300)
+    p.add_argument("--batched-batch", type=int, default=1024)
+    p.add_argument("--out", default=str(HERE / "gradient_routes"))
+    a = p.parse_args(argv)
+    path = pathlib.Path(a.out)
+    doc = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(
+        ".json").exists() else {}
+    doc["machine"] = (f"{cpu_model()}, {os.cpu_count()} cores, {jax.device_count()} XLA "
+                      f"device(s), jax {jax.__version__}, {time.strftime('%Y-%m-%d')}")
+    settings = doc.setdefault("settings", {})
+    for part in ("thunks", "batched", "engines", "compile_options", "forward_mode"):
+        if part in doc:  # a file written before the settings were keyed
+            settings.setdefault("default", {})[part] = doc.pop(part)
+    label = os.environ.get("XLA_FLAGS", "").strip() or "default"
+    out = settings.setdefault(label, {})
+
+    def show(text):
+        print(f"[{time.strftime('%H:%M:%S')}] {text}", flush=True)
+
+    def save():
+        path.with_suffix(".json").write_text(json.dumps(doc, indent=1))
+        path.with_suffix(".md").write_text(markdown(doc))
+
+    parts = a.part.split(",")
+    if "thunks" in parts:
+        out["thunks"] = part_thunks(show)
+        save()
+    if "batched" in parts:
+        out["batched"] = part_batched(a.batched_batch, 200, show)
+        save()
+    if "engines" in parts:
+        out["engines"] = []
+        for row in part_engines([int(b) for b in a.batches.split(",")], a.steps, show):
+            out["engines"].append(row)
+            save()
+    if "compile-options" in parts:
+        out["compile_options"] = {"batch": a.fm_batch, "steps": a.fm_steps,
+                                  "rows": part_compile_options(a.fm_batch, a.fm_steps, show)}
+        save()
+    if "forward-mode" in parts:
+        out["forward_mode"] = part_forward_mode(a.fm_batch, a.fm_steps, show)
+        save()
+    print(markdown(doc))
+
+
+if __name__ == "__main__":
+    main()
