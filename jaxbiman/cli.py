@@ -65,7 +65,8 @@ def _info(args) -> int:
 
     devices = jax.devices()
     print(f"JAX: {len(devices)} {devices[0].platform} device(s) (sweeps shard over them), "
-          f"float64 {'on' if jax.config.jax_enable_x64 else 'off'}")
+          f"float64 {'on' if jax.config.jax_enable_x64 else 'off'}, XLA_FLAGS "
+          f"{os.environ.get('XLA_FLAGS') or '(none)'}")
     return 0
 
 

@@ -126,12 +126,18 @@ def test_cli_info_prints_the_model(capsys):
 
 
 def test_cli_gives_jax_one_device_per_requested_core():
+    import os
     import subprocess
     import sys
 
+    from jaxbiman.kernels import xla
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run([sys.executable, "-m", "jaxbiman.cli", "--no-cache", "--cpu-devices",
-                          "2", "info"], capture_output=True, text=True, check=True).stdout
+                          "2", "info"], capture_output=True, text=True, check=True,
+                         env=env).stdout
     assert "JAX: 2 cpu device(s)" in out and "float64 on" in out
+    assert f"XLA_FLAGS {xla.ONE_KERNEL_LOOPS}" in out  # the CLI's one-kernel rollouts
 
 
 def test_importing_changes_no_global_state_and_float32_warns():
@@ -139,11 +145,12 @@ def test_importing_changes_no_global_state_and_float32_warns():
     import sys
 
     script = (
-        "import warnings, jax, matplotlib\n"
-        "backend = matplotlib.get_backend()\n"
+        "import os, warnings, jax, matplotlib\n"
+        "backend, flags = matplotlib.get_backend(), os.environ.get('XLA_FLAGS')\n"
         "import jaxbiman as jb\n"
         "import jaxbiman.plots\n"
         "assert not jax.config.jax_enable_x64, 'import switched on float64'\n"
+        "assert os.environ.get('XLA_FLAGS') == flags, 'import set XLA_FLAGS'\n"
         "assert matplotlib.get_backend() == backend, 'import switched the backend'\n"
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"
