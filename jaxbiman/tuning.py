@@ -438,13 +438,12 @@ def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
     return sc, in_axes
 
 
-
 #: ``engine="auto"`` takes the fast engine's gradient for a batch of at least this many
 #: rollouts per call, and only over at least :data:`FAST_GRADIENT_WORK` update-steps. Measured
 #: side by side on 2 cores, float64, 4,800 steps (benchmarks/gradient_routes.md): an update of
 #: the fast engine costs about the same at 4 rollouts as at 16 (its ~3,000 scalar kernels per
-#: step are launch-bound), 1.8x the reference's at 4 and 0.46x at 16, and its gradient
-#: compiles 5-7x longer (267-298 s against 42-50 s on that VM).
+#: step are launch-bound), 1.8x the reference's at 4 and 0.46-0.49x at 16, and its gradient
+#: compiles 5-7x longer (267-298 s against 42-56 s on that VM).
 FAST_GRADIENT_BATCH = 16
 #: value-and-gradient calls x control steps per rollout from which the fast gradient's faster
 #: updates repay its longer compile (at 16 rollouts x 4,800 steps: about 8 updates).
