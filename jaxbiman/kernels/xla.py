@@ -25,8 +25,9 @@ body kernel by kernel, dispatching each one (0.2-0.6 us a kernel measured here);
 estimated traffic per iteration is under ``xla_cpu_small_while_loop_byte_threshold`` (1,024
 bytes by default, jaxlib 0.7-0.11) is compiled instead as one kernel, as the runtime before the
 thunks did. At 400 kB the rollout of one scenario is one kernel on either engine and a batch of
-4 is not: measured one paper rollout at a time, the fast engine ran 21-24x faster and the
-reference about 2-3x, with compiles 1.3-1.7x longer (``benchmarks/gradient_routes.md``).
+4 is not: one paper rollout ran 28x faster on the fast engine (1,383 -> 38,527 two-arm steps/s)
+and 1.6x on the reference (9,065 -> 14,737), with compiles 1.6x longer, in one session
+(``benchmarks/gradient_routes.md``).
 Batches stay kernel by kernel on purpose: as one kernel a batch of 16 took over 3 minutes to
 compile and one of 1,024 over 5, against about a minute kernel by kernel. It is an XLA_FLAGS
 entry, read once when JAX starts its CPU backend, so the command line sets it
