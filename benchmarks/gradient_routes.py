@@ -161,39 +161,35 @@ def _opcode(line: str) -> str:
     return m.group(1) if m else rhs.split("(")[0].split()[-1]
 
 
-def _thunks(comps: dict, name: str) -> collections.Counter:
-    """Top-level instructions of computation ``name`` (free ones left out), descending into
-    the bodies of while loops, conditionals and calls."""
-    n = collections.Counter()
+def _instructions(comps: dict, name: str):
+    """Yields ``(opcode, line)`` for each top-level instruction of computation ``name`` (free
+    ones left out), descending into the bodies of while loops, conditionals and calls."""
     for line in comps.get(name, []):
         op = _opcode(line)
         if op in FREE:
             continue
-        n[op] += 1
+        yield op, line
         if op in ("while", "conditional", "call"):
             subs = re.findall(r"(?:body|to_apply|true_computation|false_computation)=%?([\w.\-]+)",
                               line)
             for group in re.findall(r"branch_computations=\{([^}]*)\}", line):
                 subs += [s.strip().lstrip("%") for s in group.split(",")]
             for sub in subs:
-                n += _thunks(comps, sub)
-    return n
+                yield from _instructions(comps, sub)
+
+
+def _thunks(comps: dict, name: str) -> collections.Counter:
+    """The thunks of computation ``name`` by opcode (:func:`_instructions`)."""
+    return collections.Counter(op for op, _ in _instructions(comps, name))
 
 
 def _written(comps: dict, name: str) -> int:
-    """Array elements the thunks of computation ``name`` write (their outputs), descending
-    into loop bodies, conditionals and calls as :func:`_thunks` does."""
+    """Array elements the thunks of computation ``name`` write (their outputs)."""
     total = 0
-    for line in comps.get(name, []):
-        op = _opcode(line)
-        if op in FREE:
-            continue
+    for op, line in _instructions(comps, name):
         lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
         for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs):
             total += int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
-        for sub in re.findall(r"(?:body|to_apply|true_computation|false_computation)=%?([\w.\-]+)",
-                              line) if op in ("while", "conditional", "call") else []:
-            total += _written(comps, sub)
     return total
 
 
