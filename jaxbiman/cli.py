@@ -15,8 +15,9 @@ CACHE_DIR = Path(os.environ.get("JAXBIMAN_CACHE", Path.home() / ".cache" / "jaxb
 def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR) -> None:
     """Process-wide JAX set-up of the command line, done before any computation: float64, one
     XLA:CPU device per core (``cpu_devices``, default all cores; sweeps shard their batch over
-    them), every scan compiled as one kernel (:func:`jaxbiman.kernels.xla.one_kernel_loops`,
-    unless ``XLA_FLAGS`` sets XLA's backend options itself) and the persistent compilation
+    them), the scan of one scenario compiled as one kernel (batches stay kernel by kernel;
+    :func:`jaxbiman.kernels.xla.one_kernel_loops`, unless ``XLA_FLAGS`` sets XLA's backend
+    options itself) and the persistent compilation
     cache. A library user does the same with ``jax.config.update("jax_num_cpu_devices",
     os.cpu_count())`` and ``one_kernel_loops()`` right after ``import jax``. Where JAX has
     started already (e.g. the CLI called from a test), the device count and flags stay."""
