@@ -65,6 +65,8 @@ def fast_terms():
             mass=tuples.merge(M), gravity=tuples.merge(G),
             h_qd=tuples.merge(K.velocity_product(ch, links, tuples.split(qd))),
             h_w=tuples.merge(K.velocity_product(ch, links, tuples.split(w))),
+            h_pair=[tuples.merge(h) for h in K.velocity_products(ch, links, tuples.split(qd),
+                                                                 tuples.split(w))],
             jdot_w=tuples.merge(K.jacobian_rate_times(ch, tuples.split(w))),
             friction=tuples.merge(K.friction(k, tuples.split(qd))),
             rot_err=tuples.merge(K.rotation_error(ch.rotations[-1], ch.rotations[3])),
@@ -87,6 +89,10 @@ def test_arm_kernels_equal_the_reference(arm, fast_terms):
         # C(q, w) w by RNEA against the reference's closed form and the autodiff Christoffel C
         assert rel(f["h_qd"], ref.velocity_product(jnp.asarray(qd))) < RTOL
         assert rel(f["h_w"], robot.coriolis_matrix(arm, q, w) @ w) < 1e-11
+        # the one bilinear pass: C(q, qd) qd and C(q, qd) w (the reference polarises three)
+        assert rel(f["h_pair"][0], ref.velocity_product(jnp.asarray(qd))) < RTOL
+        assert rel(f["h_pair"][1], ref.coriolis_times(jnp.asarray(qd), jnp.asarray(w))) < RTOL
+        assert rel(f["h_pair"][1], robot.coriolis_matrix(arm, q, qd) @ w) < 1e-11
         assert rel(f["jdot_w"], robot.jacobian_rate_times(frames, jnp.asarray(w))) < RTOL
         assert rel(f["friction"], robot.friction_torque(arm, qd)) < RTOL
         assert rel(f["rot_err"], robot.rotation_error(frames[-1, :3, :3],

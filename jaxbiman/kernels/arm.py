@@ -17,6 +17,7 @@ kernel                     equals (reference in :mod:`jaxbiman.robot`)
 :func:`link_inertias`      ``ArmTerms.links`` (centres of mass, R I R^T)
 :func:`mass_and_gravity`   ``mass_matrix``, ``gravity_torque``
 :func:`velocity_product`   ``ArmTerms.velocity_product``: C(q, w) w
+:func:`velocity_products`  ``velocity_product`` and ``coriolis_times``: C(q, a) a, C(q, a) b
 :func:`jacobian_rate_times`  ``jacobian_rate_times``: Jdot(q, w) w
 :func:`friction`           ``friction_torque``
 :func:`rotation_error`     ``rotation_error``
@@ -33,6 +34,7 @@ from .tuples import add, cross, dot, identity, rot, scale, split, sub
 
 __all__ = ["ArmConstants", "Chain", "Links", "constants", "chain", "ee_jacobian",
            "point_jacobian", "link_inertias", "mass_and_gravity", "velocity_product",
+           "velocity_products",
            "jacobian_rate_times", "friction", "rotation_error"]
 
 
@@ -209,14 +211,58 @@ def velocity_product(ch: Chain, links: Links, w, cut=identity):
         # f_i = I A + V x* (I V)
         forces.append((add(n_a, add(cross(omega, n_v), cross(v, f_v))),
                        add(f_a, cross(omega, f_v))))
-    forces = cut(forces)
-    tau = [None] * n
+    return _joint_torques(z, o, cut(forces))
+
+
+def velocity_products(ch: Chain, links: Links, a, b, cut=identity):
+    """``(C(q, a) a, C(q, a) b)`` (n,) each, C the Christoffel form, in one RNEA pass: the
+    quadratic h(w) = C(q, w) w at ``a`` and its symmetric bilinear form
+    h(a, b) = (h(a + b) - h(a) - h(b)) / 2 (which equals C(q, a) b because the Christoffel
+    symbols are symmetric), every product of two velocity terms X(w) Y(w) taken as
+    (X(a) Y(b) + X(b) Y(a)) / 2. Equals ``robot.ArmTerms.velocity_product`` and
+    ``coriolis_times``, and costs about two passes of :func:`velocity_product` where the
+    polarisation costs three. ``cut`` is applied per link and to the link forces."""
+    n = len(a)
+    z, o = ch.axes, ch.origins[:-1]
+    zero = (jnp.zeros_like(a[0]),) * 3
+    half = lambda x, y: scale(0.5, add(x, y))
+    om_a, v_a, om_b, v_b = zero, zero, zero, zero
+    al_a, ac_a, al_ab, ac_ab = zero, zero, zero, zero
+    forces_a, forces_ab = [], []
+    for i in range(n):
+        sw_a, sw_b = scale(a[i], z[i]), scale(b[i], z[i])
+        sv_a, sv_b = cross(o[i], sw_a), cross(o[i], sw_b)
+        om_a, v_a = add(om_a, sw_a), add(v_a, sv_a)  # V_i = V_{i-1} + S_i w_i
+        om_b, v_b = add(om_b, sw_b), add(v_b, sv_b)
+        al_a = add(al_a, cross(om_a, sw_a))  # A_i = A_{i-1} + V_i x S_i w_i
+        ac_a = add(ac_a, add(cross(om_a, sv_a), cross(v_a, sw_a)))
+        al_ab = add(al_ab, half(cross(om_a, sw_b), cross(om_b, sw_a)))
+        ac_ab = add(ac_ab, half(add(cross(om_a, sv_b), cross(v_a, sw_b)),
+                                add(cross(om_b, sv_a), cross(v_b, sw_a))))
+        om_a, v_a, om_b, v_b, al_a, ac_a, al_ab, ac_ab = cut(
+            (om_a, v_a, om_b, v_b, al_a, ac_a, al_ab, ac_ab))
+        n_a, f_a = _inertia_times(links, i, al_a, ac_a)
+        n_ab, f_ab = _inertia_times(links, i, al_ab, ac_ab)
+        nv_a, fv_a = _inertia_times(links, i, om_a, v_a)
+        nv_b, fv_b = _inertia_times(links, i, om_b, v_b)
+        # f_i = I A + V x* (I V)
+        forces_a.append((add(n_a, add(cross(om_a, nv_a), cross(v_a, fv_a))),
+                         add(f_a, cross(om_a, fv_a))))
+        forces_ab.append((add(n_ab, half(add(cross(om_a, nv_b), cross(v_a, fv_b)),
+                                         add(cross(om_b, nv_a), cross(v_b, fv_a)))),
+                          add(f_ab, half(cross(om_a, fv_b), cross(om_b, fv_a)))))
+    forces_a, forces_ab = cut((forces_a, forces_ab))
+    return _joint_torques(z, o, forces_a), _joint_torques(z, o, forces_ab)
+
+
+def _joint_torques(z, o, forces):
+    """tau_i = S_i . F_i with F_i the sum of the link forces from i to the tip."""
+    tau = [None] * len(forces)
     acc = None
-    for i in reversed(range(n)):
+    for i in reversed(range(len(forces))):
         acc = forces[i] if acc is None else (add(acc[0], forces[i][0]), add(acc[1], forces[i][1]))
         tau[i] = dot(z[i], sub(acc[0], cross(o[i], acc[1])))  # S_i . F_i
     return tuple(tau)
-
 
 def jacobian_rate_times(ch: Chain, w):
     """Jdot(q, w) w (6,) of the end-effector Jacobian; equals ``robot.jacobian_rate_times``."""

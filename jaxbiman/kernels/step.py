@@ -265,17 +265,14 @@ def true_errors(p: Prepared, state: State, sensed: Sensed, err, x_ref, R_ref, c=
 
 
 def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=identity):
-    """Stage 3: C qd* by polarisation of the RNEA product, then ``control.step`` per arm;
-    also returns C qd for the physics."""
+    """Stage 3: C qd and C qd* in one bilinear RNEA pass (the reference polarises three
+    products), then ``control.step`` per arm; also returns C qd for the physics."""
     new_ctrl, torques, coriolis = [], [], []
     for i in ARMS:
         ch, links, qd_ref = sensed.chain[i], sensed.links[i], ref.joint[i].qd
-        h_sum = vec(K.velocity_product(ch, links, tuple(qd[i] + qd_ref), c))
-        h_qd = vec(K.velocity_product(ch, links, tuple(qd[i]), c))
-        h_ref = vec(K.velocity_product(ch, links, tuple(qd_ref), c))
-        new, tq = control.step(p.controller, ctrl[i], err[i], sensed.M[i],
-                               0.5 * (h_sum - h_qd - h_ref), sensed.G[i], sensed.J[i], qd_ref,
-                               ref.joint[i].qdd, p.dt)
+        h_qd, c_ref = map(vec, K.velocity_products(ch, links, tuple(qd[i]), tuple(qd_ref), c))
+        new, tq = control.step(p.controller, ctrl[i], err[i], sensed.M[i], c_ref, sensed.G[i],
+                               sensed.J[i], qd_ref, ref.joint[i].qdd, p.dt)
         new_ctrl.append(new)
         torques.append(tq)
         coriolis.append(h_qd)
