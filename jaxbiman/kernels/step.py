@@ -347,12 +347,13 @@ def check_failure(p: Prepared, state: State, candidate, e_x, t, c=identity):
     """Stage 5: ``failure.detect`` after the physics of the period, then freezing.
     ``candidate`` is (q, qd, ball, control, hardware) after the period; the caller sets the new
     state's reference. Returns ``(new_state, margin)``."""
-    q_new, qd_new, ball_new = candidate[:3]
+    # the physics' outputs and the verdict are materialised once: the verdict is consumed by
+    # every state scalar; the controller's state was materialised by its stage
+    q_new, qd_new, ball_new = c(candidate[:3])
+    candidate = (q_new, qd_new, ball_new) + tuple(candidate[3:])
     hands = Vec(p.bases[i] + vec(K.chain(p.arms[i], q_new[i], c).origins[-1]) for i in ARMS)
-    v = failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new), qd_new,
-                       hands, Vec(e_x))
-    # materialise the verdict and the candidate once: each is consumed by every state scalar
-    v, candidate = c((v, candidate))
+    v = c(failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new),
+                         qd_new, hands, Vec(e_x)))
     q, qd, ball, ctrl, hw = where(v.accept, candidate, (state.q, state.qd, state.ball,
                                                         state.control, state.hardware))
     return State(q, qd, ball, ctrl, hw, reference=state.reference, alive=v.alive,
