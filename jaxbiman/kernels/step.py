@@ -403,7 +403,9 @@ def control_step(p: Prepared, state: State, k, row_cls):
     sensed = sensing(p, q_m, qd_m, c)
     err, x_ref, xd_ref, R_ref = task_errors(p, q_m, qd_m, ref, sensed)
     truth = c(true_errors(p, state, sensed, err, x_ref, R_ref, c))
-    sensed, err = c((sensed, err))
+    # the chain and the link inertias were materialised in their stage; the rest once here
+    J, M, G, x, xd, err = c((sensed.J, sensed.M, sensed.G, sensed.x, sensed.xd, err))
+    sensed = sensed._replace(J=J, M=M, G=G, x=x, xd=xd)
     ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
     applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
     q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, applied, t,
