@@ -45,6 +45,7 @@ from jaxbiman import simulate, sweep, tuning  # noqa: E402
 from jaxbiman.bench.config import QUICK  # noqa: E402
 from jaxbiman.bench.sections import ROBUST_PATHS, batch_subprocess  # noqa: E402
 from jaxbiman.bench.timing import compile_timed, cpu_model, memory  # noqa: E402
+from jaxbiman.kernels.step import STAGES  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 PUSH_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)}
@@ -193,6 +194,28 @@ def _written(comps: dict, name: str) -> int:
     return total
 
 
+def _stage_of(line: str) -> str:
+    """The fast step's stage (``kernels.step.STAGES``, a named scope) that an instruction
+    belongs to, from its ``op_name`` metadata; "rest" outside every stage (the loop's carry,
+    the metrics)."""
+    m = re.search(r'op_name="([^"]*)"', line)
+    scopes = m.group(1).split("/") if m else []
+    return next((s for s in scopes if s in STAGES), "rest")
+
+
+def _written_by_stage(comps: dict, name: str) -> dict:
+    """Per stage (:func:`_stage_of`): ``(thunks, array elements written)`` of computation
+    ``name``'s thunks (:func:`_instructions`, as :func:`_written` counts them)."""
+    out = collections.defaultdict(lambda: [0, 0])
+    for op, line in _instructions(comps, name):
+        lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
+        row = out[_stage_of(line)]
+        row[0] += 1
+        for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs):
+            row[1] += int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+    return dict(out)
+
+
 def _main_loop(compiled) -> tuple:
     comps = _computations(compiled.as_text())
     bodies = [m.group(1) for body in comps.values() for line in body
@@ -214,10 +237,13 @@ def part_batched(batch: int, steps: int, show) -> dict:
     fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
     compiled, _ = compile_timed(fn, batched)
     comps, body = _main_loop(compiled)
+    stages = _written_by_stage(comps, body)
     return {"batch": batch, "steps": steps, "devices": row.get("devices"),
             "compile_s": row.get("compile_s"), "steps_per_s": row.get("steps_per_s"),
             "error": row.get("error"), "thunks_per_step": sum(_thunks(comps, body).values()),
-            "values_written_per_element_step": _written(comps, body) / batch}
+            "values_written_per_element_step": _written(comps, body) / batch,
+            "by_stage": {k: {"thunks": t, "values_per_element_step": w / batch}
+                         for k, (t, w) in sorted(stages.items(), key=lambda kv: -kv[1][1])}}
 
 
 def part_thunks(show) -> dict:
@@ -366,6 +392,14 @@ def _tables(doc: dict) -> list:
                   "which write "
                   f"{b['values_written_per_element_step']:,.0f} array elements per batch element "
                   "per step (their outputs, read back by the next thunks).", ""]
+        if "by_stage" in b:
+            lines += ["| stage (`kernels.step.STAGES`) | thunks per step | elements written per "
+                      "batch element and step |", "|---|---|---|"]
+            lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} |"
+                      for k, v in b["by_stage"].items()]
+            lines += ["", "A fusion cut (a conditional) counts its outputs and the fusions of "
+                      "its branch that never runs, so the counts overstate the traffic by the "
+                      "same rule before and after a change.", ""]
     return lines
 
 

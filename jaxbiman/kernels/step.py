@@ -31,12 +31,16 @@ from . import arm as K
 from .tuples import cho_solve, cholesky, dot, identity, rot
 from .xla import advance, cut, token
 
-__all__ = ["Prepared", "State", "prepare", "to_state", "from_state", "references", "sensing",
-           "task_errors", "true_errors", "controls", "actuate", "physics", "measure",
+__all__ = ["STAGES", "Prepared", "State", "prepare", "to_state", "from_state", "references",
+           "sensing", "task_errors", "true_errors", "controls", "actuate", "physics", "measure",
            "check_failure", "log_row",
            "control_step", "split_tree", "merge_tree"]
 
 ARMS = (0, 1)
+#: the stages of :func:`control_step`, in order; each is a ``jax.named_scope`` of that name, so
+#: a profile or the compiled program (``benchmarks/gradient_routes.py``) attributes work to it.
+STAGES = ("measure", "references", "sensing", "task_errors", "true_errors", "controls",
+          "actuate", "physics", "check_failure", "log_row")
 
 
 def _cols(R):
@@ -397,24 +401,36 @@ def control_step(p: Prepared, state: State, k, row_cls):
     ``simulate.reference_step``."""
     t = k * p.dt
     c = lambda values: cut(values, state.token)
-    q_m, qd_m, sensor_memory = measure(p, state, k)
-    # the reference is cut on its own: it stays unbatched when only the disturbances are swept
-    ref = c(references(p, state.reference, t, c))
-    sensed = sensing(p, q_m, qd_m, c)
-    err, x_ref, xd_ref, R_ref = task_errors(p, q_m, qd_m, ref, sensed)
-    truth = c(true_errors(p, state, sensed, err, x_ref, R_ref, c))
-    # the chain and the link inertias were materialised in their stage; the rest once here
-    J, M, G, x, xd, err = c((sensed.J, sensed.M, sensed.G, sensed.x, sensed.xd, err))
-    sensed = sensed._replace(J=J, M=M, G=G, x=x, xd=xd)
-    ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
-    applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
-    q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, applied, t,
-                                              sensed if p.sensors is None else None, coriolis,
-                                              c)
+    scope = jax.named_scope  # each stage's work is named in the compiled program (STAGES)
+    with scope("measure"):
+        q_m, qd_m, sensor_memory = measure(p, state, k)
+    with scope("references"):
+        # cut on its own: the reference stays unbatched when only the disturbances are swept
+        ref = c(references(p, state.reference, t, c))
+    with scope("sensing"):
+        sensed = sensing(p, q_m, qd_m, c)
+    with scope("task_errors"):
+        err, x_ref, xd_ref, R_ref = task_errors(p, q_m, qd_m, ref, sensed)
+    with scope("true_errors"):
+        truth = c(true_errors(p, state, sensed, err, x_ref, R_ref, c))
+    with scope("sensing"):
+        # the chain and the link inertias were materialised in their stage; the rest once here
+        J, M, G, x, xd, err = c((sensed.J, sensed.M, sensed.G, sensed.x, sensed.xd, err))
+        sensed = sensed._replace(J=J, M=M, G=G, x=x, xd=xd)
+    with scope("controls"):
+        ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
+    with scope("actuate"):
+        applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
+    with scope("physics"):
+        q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, applied, t,
+                                                  sensed if p.sensors is None else None,
+                                                  coriolis, c)
     memory = tuple(hardware.HardwareState(sensor_memory[i], actuator_memory[i]) for i in ARMS)
-    new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory), truth[0],
-                                t, c)
+    with scope("check_failure"):
+        new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory),
+                                    truth[0], t, c)
     new = new._replace(reference=ref.q_next)
-    row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand, t,
-                  margin, applied, q_m, qd_m, truth)
+    with scope("log_row"):
+        row = log_row(p, state, new, ref, sensed, err, x_ref, xd_ref, ctrl_new, torques, f_hand,
+                      t, margin, applied, q_m, qd_m, truth)
     return new, row_cls(**row)
