@@ -418,7 +418,10 @@ def control_step(p: Prepared, state: State, k, row_cls):
         J, M, G, x, xd, err = c((sensed.J, sensed.M, sensed.G, sensed.x, sensed.xd, err))
         sensed = sensed._replace(J=J, M=M, G=G, x=x, xd=xd)
     with scope("controls"):
-        ctrl_new, torques, coriolis = c(controls(p, state.control, sensed, err, ref, qd_m, c))
+        # the controller's new state has one consumer (the failure stage's select) and is not
+        # cut; the torques and C qd feed the physics' solves and are
+        ctrl_new, torques, coriolis = controls(p, state.control, sensed, err, ref, qd_m, c)
+        torques, coriolis = c((torques, coriolis))
     with scope("actuate"):
         applied, actuator_memory = actuate(p, state, tuple(tq.total for tq in torques), k)
     with scope("physics"):
