@@ -204,16 +204,26 @@ def _stage_of(line: str) -> str:
 
 
 def _written_by_stage(comps: dict, name: str) -> dict:
-    """Per stage (:func:`_stage_of`): ``(thunks, array elements written)`` of computation
-    ``name``'s thunks (:func:`_instructions`, as :func:`_written` counts them)."""
-    out = collections.defaultdict(lambda: [0, 0])
+    """Per stage (:func:`_stage_of`): ``(thunks, elements written, operations)`` of computation
+    ``name``: its thunks (:func:`_instructions`), the array elements they write (as
+    :func:`_written` counts them) and the operations inside its fusions (each fused
+    instruction's output elements)."""
+    out = collections.defaultdict(lambda: [0, 0, 0])
     for op, line in _instructions(comps, name):
-        lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
         row = out[_stage_of(line)]
         row[0] += 1
-        for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs):
-            row[1] += int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+        row[1] += _elements(line, op)
+        if op == "fusion" and (m := re.search(r"calls=%?([\w.\-]+)", line)):
+            row[2] += sum(_elements(inner, _opcode(inner)) for inner in comps.get(m.group(1), [])
+                          if _opcode(inner) not in FREE)
     return dict(out)
+
+
+def _elements(line: str, op: str) -> int:
+    """Array elements an instruction's output holds."""
+    lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
+    return sum(int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+               for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs))
 
 
 def _main_loop(compiled) -> tuple:
@@ -242,8 +252,9 @@ def part_batched(batch: int, steps: int, show) -> dict:
             "compile_s": row.get("compile_s"), "steps_per_s": row.get("steps_per_s"),
             "error": row.get("error"), "thunks_per_step": sum(_thunks(comps, body).values()),
             "values_written_per_element_step": _written(comps, body) / batch,
-            "by_stage": {k: {"thunks": t, "values_per_element_step": w / batch}
-                         for k, (t, w) in sorted(stages.items(), key=lambda kv: -kv[1][1])}}
+            "by_stage": {k: {"thunks": t, "values_per_element_step": w / batch,
+                             "operations_per_element_step": n / batch}
+                         for k, (t, w, n) in sorted(stages.items(), key=lambda kv: -kv[1][1])}}
 
 
 def part_thunks(show) -> dict:
@@ -394,8 +405,10 @@ def _tables(doc: dict) -> list:
                   "per step (their outputs, read back by the next thunks).", ""]
         if "by_stage" in b:
             lines += ["| stage (`kernels.step.STAGES`) | thunks per step | elements written per "
-                      "batch element and step |", "|---|---|---|"]
-            lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} |"
+                      "batch element and step | fused operations per batch element and step |",
+                      "|---|---|---|---|"]
+            lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} | "
+                      f"{v.get('operations_per_element_step', float('nan')):,.0f} |"
                       for k, v in b["by_stage"].items()]
             lines += ["", "A fusion cut (a conditional) counts its outputs and the fusions of "
                       "its branch that never runs, so the counts overstate the traffic by the "
