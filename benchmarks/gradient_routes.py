@@ -15,8 +15,9 @@ again replaces its own entry), and all of them rendered into ``gradient_routes.m
   ``lax.scan`` step that does almost nothing;
 * ``compile-options``: the fast gradient compiled under XLA options that trade run time for
   compile time (LLVM's expensive passes off, backend optimisation level 0);
-* ``batched``: the batched fast engine's step: its thunks and the array elements they write
-  per batch element and step.
+* ``batched``: the batched fast engine's step: its thunks, the array elements they write and
+  the operations inside its fusions, per batch element and step, in all and per stage
+  (``kernels.step.STAGES``, each a named scope in the compiled program).
 
     python benchmarks/gradient_routes.py [--part thunks,batched,engines,forward-mode,
         compile-options]
