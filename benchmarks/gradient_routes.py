@@ -187,12 +187,7 @@ def _thunks(comps: dict, name: str) -> collections.Counter:
 
 def _written(comps: dict, name: str) -> int:
     """Array elements the thunks of computation ``name`` write (their outputs)."""
-    total = 0
-    for op, line in _instructions(comps, name):
-        lhs = line.split("=", 1)[1].split(op + "(", 1)[0]
-        for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs):
-            total += int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
-    return total
+    return sum(_elements(line, op) for op, line in _instructions(comps, name))
 
 
 def _stage_of(line: str) -> str:
