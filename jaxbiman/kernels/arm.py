@@ -264,6 +264,7 @@ def _joint_torques(z, o, forces):
         tau[i] = dot(z[i], sub(acc[0], cross(o[i], acc[1])))  # S_i . F_i
     return tuple(tau)
 
+
 def jacobian_rate_times(ch: Chain, w):
     """Jdot(q, w) w (6,) of the end-effector Jacobian; equals ``robot.jacobian_rate_times``."""
     z, o, p = ch.axes, ch.origins[:-1], ch.origins[-1]
