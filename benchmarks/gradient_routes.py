@@ -1,6 +1,6 @@
 """Routes to the tuning gradient, measured side by side in one run (issue 21, goals 3-5).
 
-Three parts, each written into ``gradient_routes.json`` as soon as it is measured (a part run
+The parts below, each written into ``gradient_routes.json`` as soon as it is measured (a part run
 again replaces its own entry), and all of them rendered into ``gradient_routes.md``:
 
 * ``engines``: one robust tuning update (``value_and_grad`` of the RobustObjective, the 19
@@ -17,10 +17,14 @@ again replaces its own entry), and all of them rendered into ``gradient_routes.m
   compile time (LLVM's expensive passes off, backend optimisation level 0);
 * ``batched``: the batched fast engine's step: its thunks, the array elements they write and
   the operations inside its fusions, per batch element and step, in all and per stage
-  (``kernels.step.STAGES``, each a named scope in the compiled program).
+  (``kernels.step.STAGES``, each a named scope in the compiled program), and the elements
+  its fusions read;
+* ``profile``: the batched fast engine's step on one device, one call traced by
+  ``jax.profiler``: the thunks' run time per stage and kind, and how busy each of XLA:CPU's
+  worker threads is.
 
-    python benchmarks/gradient_routes.py [--part thunks,batched,engines,forward-mode,
-        compile-options]
+    python benchmarks/gradient_routes.py [--part thunks,batched,profile,engines,
+        forward-mode,compile-options]
         [--batches 4,16] [--steps 4800] [--fm-batch 4] [--fm-steps 300]
 """
 
@@ -200,18 +204,22 @@ def _stage_of(line: str) -> str:
 
 
 def _written_by_stage(comps: dict, name: str) -> dict:
-    """Per stage (:func:`_stage_of`): ``(thunks, elements written, operations)`` of computation
-    ``name``: its thunks (:func:`_instructions`), the array elements they write (as
-    :func:`_written` counts them) and the operations inside its fusions (each fused
-    instruction's output elements)."""
-    out = collections.defaultdict(lambda: [0, 0, 0])
+    """Per stage (:func:`_stage_of`): ``(thunks, elements written, operations, elements read)``
+    of computation ``name``: its thunks (:func:`_instructions`), the array elements they write
+    (as :func:`_written` counts them), the operations inside its fusions (each fused
+    instruction's output elements) and the elements its fusions read (their parameters)."""
+    out = collections.defaultdict(lambda: [0, 0, 0, 0])
     for op, line in _instructions(comps, name):
         row = out[_stage_of(line)]
         row[0] += 1
         row[1] += _elements(line, op)
         if op == "fusion" and (m := re.search(r"calls=%?([\w.\-]+)", line)):
-            row[2] += sum(_elements(inner, _opcode(inner)) for inner in comps.get(m.group(1), [])
-                          if _opcode(inner) not in FREE)
+            for inner in comps.get(m.group(1), []):
+                inner_op = _opcode(inner)
+                if inner_op == "parameter":
+                    row[3] += _elements(inner, inner_op)
+                elif inner_op not in FREE:
+                    row[2] += _elements(inner, inner_op)
     return dict(out)
 
 
@@ -248,9 +256,64 @@ def part_batched(batch: int, steps: int, show) -> dict:
             "compile_s": row.get("compile_s"), "steps_per_s": row.get("steps_per_s"),
             "error": row.get("error"), "thunks_per_step": sum(_thunks(comps, body).values()),
             "values_written_per_element_step": _written(comps, body) / batch,
+            "values_read_per_element_step": sum(v[3] for v in stages.values()) / batch,
             "by_stage": {k: {"thunks": t, "values_per_element_step": w / batch,
-                             "operations_per_element_step": n / batch}
-                         for k, (t, w, n) in sorted(stages.items(), key=lambda kv: -kv[1][1])}}
+                             "operations_per_element_step": n / batch,
+                             "values_read_per_element_step": r / batch}
+                         for k, (t, w, n, r) in sorted(stages.items(),
+                                                       key=lambda kv: -kv[1][1])}}
+
+
+def part_profile(batch: int, steps: int, show) -> dict:
+    """Where the batched step's time goes: the fast engine at ``batch`` on one device, one call
+    traced by ``jax.profiler`` (XLA:CPU records each thunk it runs, and on which worker
+    thread). Per stage (:func:`_stage_of`) the thunks' summed run time; per worker thread the
+    share of the call it spent in thunks; and the call's wall time without the profiler."""
+    import tempfile
+
+    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
+    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, batch)})
+    show(f"profile: compiling the fast engine's batch, {batch} x {steps}, one device")
+    fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
+    compiled, compile_s = compile_timed(fn, batched)
+    comps, body = _main_loop(compiled)
+    where = {}  # instruction name -> (opcode, stage), the loop body and its branches
+    for op, line in _instructions(comps, body):
+        where[line.split("=", 1)[0].strip().lstrip("%")] = (op, _stage_of(line))
+    _run_s(compiled, batched)
+    wall_s = min(_run_s(compiled, batched) for _ in range(3))
+    show("profile: one traced call")
+    with tempfile.TemporaryDirectory() as tmp:
+        jax.profiler.start_trace(tmp)
+        traced_s = _run_s(compiled, batched)
+        jax.profiler.stop_trace()
+        trace = next(pathlib.Path(tmp).rglob("*.xplane.pb"))
+        data = jax.profiler.ProfileData.from_serialized_xspace(trace.read_bytes())
+    stage_ns, kind_ns, kind_n, threads = (collections.Counter(), collections.Counter(),
+                                          collections.Counter(), {})
+    for plane in data.planes:
+        for line in plane.lines:
+            busy, first, last = 0, None, None
+            for ev in line.events:
+                op, stage = where.get(ev.name, (None, None))
+                if op is None or op in ("conditional", "while", "call"):
+                    continue  # not a thunk of the step, or a container of thunks counted
+                busy += ev.duration_ns
+                first = ev.start_ns if first is None else min(first, ev.start_ns)
+                last = max(last or 0, ev.start_ns + ev.duration_ns)
+                stage_ns[stage] += ev.duration_ns
+                kind = "fusion" if op == "fusion" else op
+                kind_ns[kind] += ev.duration_ns
+                kind_n[kind] += 1
+            if first is not None:
+                threads[line.name] = busy / (last - first)
+    total = sum(stage_ns.values())
+    return {"batch": batch, "steps": steps, "compile_s": compile_s, "wall_s": wall_s,
+            "traced_s": traced_s, "steps_per_s": batch * steps / wall_s,
+            "thunks_per_step": sum(kind_n.values()) / steps, "threads_busy": threads,
+            "us_per_thunk": {k: kind_ns[k] / kind_n[k] / 1e3 for k in kind_n},
+            "thunks_by_kind_per_step": {k: kind_n[k] / steps for k in kind_n},
+            "stage_share": {k: v / total for k, v in stage_ns.most_common()}}
 
 
 def part_thunks(show) -> dict:
@@ -409,6 +472,22 @@ def _tables(doc: dict) -> list:
             lines += ["", "A fusion cut (a conditional) counts its outputs and the fusions of "
                       "its branch that never runs, so the counts overstate the traffic by the "
                       "same rule before and after a change.", ""]
+    if "profile" in doc:
+        r = doc["profile"]
+        busy = ", ".join(f"{v:.0%}" for v in r["threads_busy"].values())
+        lines += ["## The batched step: where its time goes", "",
+                  f"Fast engine, `vmap` over {r['batch']} vibration amplitudes, {r['steps']} "
+                  f"steps, one XLA:CPU device: {r['steps_per_s']:,.0f} two-arm steps/s "
+                  f"untraced; one call traced by `jax.profiler` ({_f(r['traced_s'])} against "
+                  f"{_f(r['wall_s'])} untraced). XLA:CPU ran its {r['thunks_per_step']:,.0f} "
+                  f"thunks per step on {len(r['threads_busy'])} worker threads, each busy in "
+                  f"thunks for {busy} of the call.", "",
+                  "| stage | share of the thunks' run time |", "|---|---|"]
+        lines += [f"| {k} | {v:.1%} |" for k, v in r["stage_share"].items()]
+        lines += ["", "| thunk kind | per step | µs each (traced) |", "|---|---|---|"]
+        lines += [f"| {k} | {r['thunks_by_kind_per_step'][k]:,.0f} | {v:.2f} |"
+                  for k, v in r["us_per_thunk"].items()]
+        lines.append("")
     return lines
 
 
@@ -447,6 +526,9 @@ def main(argv=None):
         save()
     if "batched" in parts:
         out["batched"] = part_batched(a.batched_batch, 200, show)
+        save()
+    if "profile" in parts:
+        out["profile"] = part_profile(a.batched_batch, 40, show)
         save()
     if "engines" in parts:
         out["engines"] = []
