@@ -2,8 +2,9 @@
 
 The VM's speed moves between runs by more than a code change does, so one run of each says
 little. This alternates them: each round runs ``bench.batch_rows`` (B = 1,024 over 2 XLA:CPU
-devices, 200 steps, float64, the command line's one-kernel flag) in a fresh process on the
-earlier commit (a ``git worktree``) and then on this checkout, and MuJoCo's rows
+devices, 200 steps, float64, each checkout's own command-line set-up, ``cli.configure_jax``,
+so each runs under the XLA options its command line sets) in a fresh process on the earlier
+commit (a ``git worktree``) and then on this checkout, and MuJoCo's rows
 (``mujoco_rows``, 1,024 x 1,000 steps, 1 and 2 threads) in a third, and prints one line each.
 
     python benchmarks/side_by_side.py REV [--rounds 2]
@@ -22,11 +23,9 @@ import subprocess
 import sys
 import tempfile
 
-from jaxbiman.kernels.xla import ONE_KERNEL_LOOPS
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BATCH = ("import json, jax\njax.config.update('jax_num_cpu_devices', 2)\n"
-         "jax.config.update('jax_enable_x64', True)\nfrom jaxbiman import bench\n"
+BATCH = ("import json\nfrom jaxbiman.cli import configure_jax\nconfigure_jax(2, None)\n"
+         "from jaxbiman import bench\n"
          "rows = bench.batch_rows([1024], 200, 'fast', 'float64', 5, 20.0)\n"
          "print('JSON' + json.dumps(rows))\n")
 MUJOCO = ("import json, jax\njax.config.update('jax_enable_x64', True)\n"
@@ -39,7 +38,8 @@ MUJOCO = ("import json, jax\njax.config.update('jax_enable_x64', True)\n"
 
 def run(code: str, path: pathlib.Path):
     """``code`` in a fresh Python importing jaxbiman from ``path``; its JSON line, decoded."""
-    env = dict(os.environ, XLA_FLAGS=ONE_KERNEL_LOOPS, PYTHONPATH=str(path))
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["PYTHONPATH"] = str(path)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          cwd=path)
     for line in res.stdout.splitlines():

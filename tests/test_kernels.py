@@ -333,38 +333,49 @@ def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     assert idle == IDLE_LEAVES
 
 
-def test_one_kernel_loops_compile_a_rollout_as_one_kernel_with_the_same_values():
-    """kernels.xla.one_kernel_loops: in a fresh process, set before JAX starts, a 100-step
-    reference rollout compiles as one kernel (XLA:CPU's small call) and gives this process's
-    kernel-by-kernel values to 1e-12; a user's own backend options are kept."""
+def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values():
+    """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a 100-step
+    rollout compiles as one kernel (XLA:CPU's small call) on the reference engine, the fast
+    engine runs without fusion cuts under multi-output fusion, and both give this process's
+    values (default options, cuts in) to 1e-12; a user's own backend options are kept."""
     import json
     import os
     import subprocess
     import sys
 
     user = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
-    assert xla.with_one_kernel_loops(user) == user
-    assert xla.with_one_kernel_loops("--xla_cpu_enable_fast_math=false") == (
-        "--xla_cpu_enable_fast_math=false " + xla.ONE_KERNEL_LOOPS)
+    assert xla.with_cpu_options(user) == user
+    assert xla.with_cpu_options("--xla_cpu_enable_fast_math=false") == (
+        "--xla_cpu_enable_fast_math=false " + xla.CPU_OPTIONS)
+    assert not xla.multi_output_fusion()  # this process: default options, the cuts are in
     code = (
         "import json, jax\n"
         "from jaxbiman.kernels import xla\n"
-        "assert xla.one_kernel_loops() and not xla.one_kernel_loops()\n"
+        "assert xla.use_cpu_options() and not xla.use_cpu_options()\n"
+        "assert xla.multi_output_fusion()\n"
         "jax.config.update('jax_enable_x64', True)\n"
         "import numpy as np, jaxbiman as jb\n"
         "sc = jb.paper_scenario('hybrid_external', n_steps=100)\n"
-        "c = jax.jit(lambda s: jb.evaluate(s, engine='reference')).lower(sc).compile()\n"
-        "s = c(sc)\n"
-        "print('JSON' + json.dumps({'one_kernel': 'xla_cpu_small_call' in c.as_text(),\n"
-        "    'error': np.asarray(s.rms_tracking_error).tolist(),\n"
-        "    'effort': np.asarray(s.effort).tolist()}))\n")
+        "out = {}\n"
+        "for engine in ('reference', 'fast'):\n"
+        "    c = jax.jit(lambda s: jb.evaluate(s, engine=engine)).lower(sc).compile()\n"
+        "    s = c(sc)\n"
+        "    out[engine] = {'one_kernel': 'xla_cpu_small_call' in c.as_text(),\n"
+        "        'conditionals': c.as_text().count(' conditional('),\n"
+        "        'error': np.asarray(s.rms_tracking_error).tolist(),\n"
+        "        'effort': np.asarray(s.effort).tolist()}\n"
+        "print('JSON' + json.dumps(out))\n")
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=900)
     line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
     assert line, res.stderr[-2000:]
     there = json.loads(line[4:])
-    here = jb.evaluate(jb.paper_scenario("hybrid_external", n_steps=100), engine="reference")
-    assert there["one_kernel"]
-    np.testing.assert_allclose(there["error"], np.asarray(here.rms_tracking_error), rtol=1e-12)
-    np.testing.assert_allclose(there["effort"], np.asarray(here.effort), rtol=1e-12)
+    assert there["reference"]["one_kernel"]
+    assert there["fast"]["conditionals"] == 0  # no cut: multi-output fusion duplicates nothing
+    for engine in ("reference", "fast"):
+        here = jb.evaluate(jb.paper_scenario("hybrid_external", n_steps=100), engine=engine)
+        np.testing.assert_allclose(there[engine]["error"], np.asarray(here.rms_tracking_error),
+                                   rtol=1e-12)
+        np.testing.assert_allclose(there[engine]["effort"], np.asarray(here.effort),
+                                   rtol=1e-12)

@@ -20,18 +20,28 @@ without. The cut changes no value; ``enabled = False`` switches it off, which
 ``tests/test_kernels.py`` uses to check that values are unchanged and that the cut survives
 XLA's simplifier.
 
-:func:`one_kernel_loops` is the other trick, process-wide. XLA:CPU's thunk runtime runs a loop
-body kernel by kernel, dispatching each one (0.2-0.6 us a kernel measured here); a loop whose
-estimated traffic per iteration is under ``xla_cpu_small_while_loop_byte_threshold`` (1,024
-bytes by default, jaxlib 0.7-0.11) is compiled instead as one kernel, as the runtime before the
-thunks did. At 400 kB the rollout of one scenario is one kernel on either engine and a batch of
-4 is not: one paper rollout ran 28x faster on the fast engine (1,383 -> 38,527 two-arm steps/s)
-and 1.6x on the reference (9,065 -> 14,737), with compiles 1.6x longer, in one session
-(``benchmarks/gradient_routes.md``).
-Batches stay kernel by kernel on purpose: as one kernel a batch of 16 took over 3 minutes to
-compile and one of 1,024 over 5, against about a minute kernel by kernel. It is an XLA_FLAGS
-entry, read once when JAX starts its CPU backend, so the command line sets it
-(``cli.configure_jax``), never an import.
+The other tricks are process-wide: :data:`CPU_OPTIONS`, one ``XLA_FLAGS`` entry of two XLA:CPU
+backend options, read once when JAX starts its CPU backend, so the command line sets it
+(``cli.configure_jax`` calls :func:`use_cpu_options`), never an import.
+
+* ``xla_cpu_small_while_loop_byte_threshold=400000``. XLA:CPU's thunk runtime runs a loop body
+  kernel by kernel, dispatching each one (0.2-0.6 us a kernel measured here); a loop whose
+  estimated traffic per iteration is under this threshold (1,024 bytes by default, jaxlib
+  0.7-0.11) is compiled instead as one kernel, as the runtime before the thunks did. At 400 kB
+  the rollout of one scenario is one kernel on either engine and a batch of 4 is not: one paper
+  rollout ran 28x faster on the fast engine (1,383 -> 38,527 two-arm steps/s) and 1.6x on the
+  reference (9,065 -> 14,737), with compiles 1.6x longer, in one session
+  (``benchmarks/gradient_routes.md``). Batches stay kernel by kernel on purpose: as one kernel a
+  batch of 16 took over 3 minutes to compile and one of 1,024 over 5.
+* ``xla_cpu_use_multi_output_fusion``. XLA:CPU's fusion then never duplicates work (which is
+  what the cuts are for) and merges the fusions that share inputs into kernels with several
+  outputs, so the batched step reads each value once per kernel rather than once per output:
+  on jax 0.10.2 the batched fast step fell from 2,739 thunks to 870 and from 15,107 elements
+  read per batch element and step to 8,603, and ran 1.5-1.7x as fast (B = 1,024 on 2 devices;
+  docs/PERFORMANCE.md). With it the cuts only stop that merging, so :func:`cut` is the identity
+  in a process that sets it (:func:`multi_output_fusion`). The gradient is another matter: the
+  fast engine's reverse-mode update (4 x 300 steps) ran 1.9x slower under it, so the commands
+  that differentiate rollouts (``tune``, ``boundary``) leave it off.
 """
 
 from __future__ import annotations
@@ -41,31 +51,42 @@ import os
 import jax
 import jax.numpy as jnp
 
-__all__ = ["cut", "enabled", "token", "advance", "ONE_KERNEL_LOOPS", "one_kernel_loops",
-           "with_one_kernel_loops"]
+__all__ = ["cut", "enabled", "token", "advance", "ONE_KERNEL_LOOPS", "MULTI_OUTPUT_FUSION",
+           "CPU_OPTIONS", "use_cpu_options", "with_cpu_options", "multi_output_fusion"]
 
-#: the XLA_FLAGS entry that compiles each loop under 400 kB of traffic per iteration (the
-#: rollout of one scenario on either engine; not a batch of 4) as one kernel.
-ONE_KERNEL_LOOPS = ("--xla_backend_extra_options="
-                    "xla_cpu_small_while_loop_byte_threshold=400000")
+#: XLA:CPU backend option: each loop under 400 kB of traffic per iteration (the rollout of one
+#: scenario on either engine; not a batch of 4) compiled as one kernel.
+ONE_KERNEL_LOOPS = "xla_cpu_small_while_loop_byte_threshold=400000"
+#: XLA:CPU backend option: multi-output fusion, which never duplicates work.
+MULTI_OUTPUT_FUSION = "xla_cpu_use_multi_output_fusion"
+#: the XLA_FLAGS entry of the command line's forward work (both options).
+CPU_OPTIONS = f"--xla_backend_extra_options={ONE_KERNEL_LOOPS},{MULTI_OUTPUT_FUSION}"
 
 
-def with_one_kernel_loops(flags: str) -> str:
-    """``flags`` (an XLA_FLAGS value) with :data:`ONE_KERNEL_LOOPS` added, unless they set XLA's
-    backend extra options already (a user's own setting is kept as it is)."""
+def with_cpu_options(flags: str, multi_output: bool = True) -> str:
+    """``flags`` (an XLA_FLAGS value) with :data:`CPU_OPTIONS` added (without
+    :data:`MULTI_OUTPUT_FUSION` if not ``multi_output``), unless they set XLA's backend extra
+    options already (a user's own setting is kept as it is)."""
     if "xla_backend_extra_options" in flags:
         return flags
-    return f"{flags} {ONE_KERNEL_LOOPS}".strip()
+    entry = CPU_OPTIONS if multi_output else f"--xla_backend_extra_options={ONE_KERNEL_LOOPS}"
+    return f"{flags} {entry}".strip()
 
 
-def one_kernel_loops() -> bool:
-    """Add :data:`ONE_KERNEL_LOOPS` to this process's ``XLA_FLAGS`` (and so to its
-    subprocesses'). It takes effect only if JAX has not started its CPU backend yet (before
-    the first computation or device query). Returns whether ``XLA_FLAGS`` changed."""
+def use_cpu_options(multi_output: bool = True) -> bool:
+    """Add :data:`CPU_OPTIONS` (:func:`with_cpu_options`) to this process's ``XLA_FLAGS`` (and
+    so to its subprocesses'). It takes effect only if JAX has not started its CPU backend yet
+    (before the first computation or device query). Returns whether ``XLA_FLAGS`` changed."""
     flags = os.environ.get("XLA_FLAGS", "")
-    new = with_one_kernel_loops(flags)
+    new = with_cpu_options(flags, multi_output)
     os.environ["XLA_FLAGS"] = new
     return new != flags
+
+
+def multi_output_fusion() -> bool:
+    """Whether this process's ``XLA_FLAGS`` turn on XLA:CPU's multi-output fusion (as
+    :data:`CPU_OPTIONS` does); read when a step is traced."""
+    return MULTI_OUTPUT_FUSION in os.environ.get("XLA_FLAGS", "")
 
 #: switch the fusion cuts off (to measure what they buy, or if a JAX release breaks them).
 enabled = True
@@ -83,8 +104,9 @@ def advance(tok):
 
 def cut(values, tok):
     """Return the pytree ``values`` unchanged, materialised once (a fusion barrier); ``tok``
-    is the scan's :func:`token`."""
-    if not enabled:
+    is the scan's :func:`token`. The identity where XLA:CPU fuses without duplicating work
+    (:func:`multi_output_fusion`)."""
+    if not enabled or multi_output_fusion():
         return values
     return jax.lax.cond(tok < 2, lambda v: v, lambda v: jax.tree_util.tree_map(_twice, v),
                         values)
