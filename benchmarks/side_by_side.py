@@ -3,7 +3,7 @@
 The VM's speed moves between runs by more than a code change does, so one run of each says
 little. This alternates them: each round runs ``bench.batch_rows`` (B = 1,024 over 2 XLA:CPU
 devices, 200 steps, float64, each checkout's own command-line set-up, ``cli.configure_jax``,
-so each runs under the XLA options its command line sets) in a fresh process on the earlier
+as its ``jaxbiman sweep`` runs a batch) in a fresh process on the earlier
 commit (a ``git worktree``) and then on this checkout, and MuJoCo's rows
 (``mujoco_rows``, 1,024 x 1,000 steps, 1 and 2 threads) in a third, and prints one line each.
 
@@ -24,7 +24,9 @@ import sys
 import tempfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BATCH = ("import json\nfrom jaxbiman.cli import configure_jax\nconfigure_jax(2, None)\n"
+BATCH = ("import json\nfrom jaxbiman.cli import configure_jax\n"
+         "try:\n    configure_jax(2, None, multi_output=True)\n"  # as `jaxbiman sweep` runs
+         "except TypeError:\n    configure_jax(2, None)\n"  # a checkout before that option
          "from jaxbiman import bench\n"
          "rows = bench.batch_rows([1024], 200, 'fast', 'float64', 5, 20.0)\n"
          "print('JSON' + json.dumps(rows))\n")

@@ -13,16 +13,17 @@ CACHE_DIR = Path(os.environ.get("JAXBIMAN_CACHE", Path.home() / ".cache" / "jaxb
 
 
 def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR,
-                  multi_output: bool = True) -> None:
+                  multi_output: bool = False) -> None:
     """Process-wide JAX set-up of the command line, done before any computation: float64, one
     XLA:CPU device per core (``cpu_devices``, default all cores; sweeps shard their batch over
     them), XLA:CPU's options for the engines (:func:`jaxbiman.kernels.xla.use_cpu_options`:
-    the scan of one scenario compiled as one kernel, batches kernel by kernel, and multi-output
-    fusion unless ``multi_output`` is false; unless ``XLA_FLAGS`` sets XLA's backend options
-    itself) and the persistent compilation cache. A library user does the same with
-    ``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` and ``use_cpu_options()``
-    right after ``import jax``. Where JAX has
-    started already (e.g. the CLI called from a test), the device count and flags stay."""
+    the scan of one scenario compiled as one kernel, batches kernel by kernel, and with
+    ``multi_output`` multi-output fusion for the fast engine's batches; unless ``XLA_FLAGS``
+    sets XLA's backend options itself) and the persistent compilation cache. A library user
+    does the same with ``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` and
+    ``use_cpu_options()`` (``use_cpu_options(True)`` for sweeps) right after ``import jax``.
+    Where JAX has started already (e.g. the CLI called from a test), the device count and flags
+    stay."""
     import jax
 
     from .kernels import xla
@@ -609,10 +610,10 @@ def main(argv=None) -> int:
     if args.func is _bench:  # one device in this process (it starts its own for all cores), and
         configure_jax(args.cpu_devices or 1, None)  # compile times without the cache
     else:
-        # the commands that differentiate rollouts keep XLA's default fusion: the fast
-        # engine's gradient ran 1.9x slower under multi-output fusion (kernels.xla)
+        # multi-output fusion speeds up the fast engine's batches and slows the reference
+        # engine and the gradient (kernels.xla): only a sweep, all batches, turns it on
         configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR,
-                      multi_output=args.command not in ("tune", "boundary"))
+                      multi_output=args.command == "sweep")
     debug = args.debug or os.environ.get("JAXBIMAN_DEBUG", "") not in ("", "0")
     try:
         return args.func(args)

@@ -345,13 +345,15 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values():
 
     user = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
     assert xla.with_cpu_options(user) == user
-    assert xla.with_cpu_options("--xla_cpu_enable_fast_math=false") == (
+    assert xla.with_cpu_options("--xla_cpu_enable_fast_math=false", multi_output=True) == (
         "--xla_cpu_enable_fast_math=false " + xla.CPU_OPTIONS)
+    assert xla.with_multi_output_fusion(xla.with_cpu_options("")) == (
+        "--xla_backend_extra_options=" + xla.MULTI_OUTPUT_FUSION + "," + xla.ONE_KERNEL_LOOPS)
     assert not xla.multi_output_fusion()  # this process: default options, the cuts are in
     code = (
         "import json, jax\n"
         "from jaxbiman.kernels import xla\n"
-        "assert xla.use_cpu_options() and not xla.use_cpu_options()\n"
+        "assert xla.use_cpu_options(True) and not xla.use_cpu_options(True)\n"
         "assert xla.multi_output_fusion()\n"
         "jax.config.update('jax_enable_x64', True)\n"
         "import numpy as np, jaxbiman as jb\n"

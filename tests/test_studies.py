@@ -137,7 +137,7 @@ def test_cli_gives_jax_one_device_per_requested_core():
                           "2", "info"], capture_output=True, text=True, check=True,
                          env=env).stdout
     assert "JAX: 2 cpu device(s)" in out and "float64 on" in out
-    assert f"XLA_FLAGS {xla.CPU_OPTIONS}" in out  # the CLI's XLA:CPU options
+    assert f"XLA_FLAGS {xla.with_cpu_options('')}" in out  # the CLI's XLA:CPU options
 
 
 def test_importing_changes_no_global_state_and_float32_warns():

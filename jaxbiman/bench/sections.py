@@ -99,8 +99,11 @@ def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: 
 
 def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg, arm="puma560") -> list:
     """:func:`batch_rows` in a fresh process with ``devices`` XLA:CPU devices (the device count
-    must be set before JAX starts)."""
+    must be set before JAX starts); the fast engine's under XLA:CPU's multi-output fusion, as
+    ``jaxbiman sweep`` runs it (:func:`jaxbiman.kernels.xla.with_multi_output_fusion`)."""
     import subprocess
+
+    from ..kernels import xla
 
     code = ("import json, jax\n"
             f"jax.config.update('jax_num_cpu_devices', {devices})\n"
@@ -109,7 +112,10 @@ def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg, arm="puma56
             f"rows = bench.batch_rows({list(sizes)!r}, {steps}, {engine!r}, {dtype!r}, "
             f"{cfg.repeats}, {cfg.budget_s}, {arm!r})\n"
             "print('JSON' + json.dumps(rows))\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    env = dict(os.environ)
+    if engine == "fast":
+        env["XLA_FLAGS"] = xla.with_multi_output_fusion(env.get("XLA_FLAGS", ""))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     for line in res.stdout.splitlines():
         if line.startswith("JSON"):
             return json.loads(line[4:])

@@ -39,9 +39,11 @@ backend options, read once when JAX starts its CPU backend, so the command line 
   on jax 0.10.2 the batched fast step fell from 2,739 thunks to 870 and from 15,107 elements
   read per batch element and step to 8,603, and ran 1.5-1.7x as fast (B = 1,024 on 2 devices;
   docs/PERFORMANCE.md). With it the cuts only stop that merging, so :func:`cut` is the identity
-  in a process that sets it (:func:`multi_output_fusion`). The gradient is another matter: the
-  fast engine's reverse-mode update (4 x 300 steps) ran 1.9x slower under it, so the commands
-  that differentiate rollouts (``tune``, ``boundary``) leave it off.
+  in a process that sets it (:func:`multi_output_fusion`). It is only for the fast engine's
+  batches: one reference rollout compiled in 204 s instead of 21 and ran 4.5x slower under it,
+  and the fast engine's reverse-mode update (4 x 300 steps) ran 1.9x slower than the stored
+  default figure, so only ``jaxbiman sweep`` sets it (and the bench's batched fast rows, which
+  measure what a sweep runs).
 """
 
 from __future__ import annotations
@@ -52,18 +54,19 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["cut", "enabled", "token", "advance", "ONE_KERNEL_LOOPS", "MULTI_OUTPUT_FUSION",
-           "CPU_OPTIONS", "use_cpu_options", "with_cpu_options", "multi_output_fusion"]
+           "CPU_OPTIONS", "use_cpu_options", "with_cpu_options", "with_multi_output_fusion",
+           "multi_output_fusion"]
 
 #: XLA:CPU backend option: each loop under 400 kB of traffic per iteration (the rollout of one
 #: scenario on either engine; not a batch of 4) compiled as one kernel.
 ONE_KERNEL_LOOPS = "xla_cpu_small_while_loop_byte_threshold=400000"
 #: XLA:CPU backend option: multi-output fusion, which never duplicates work.
 MULTI_OUTPUT_FUSION = "xla_cpu_use_multi_output_fusion"
-#: the XLA_FLAGS entry of the command line's forward work (both options).
+#: the XLA_FLAGS entry of ``jaxbiman sweep`` (both options; the other commands set the first).
 CPU_OPTIONS = f"--xla_backend_extra_options={ONE_KERNEL_LOOPS},{MULTI_OUTPUT_FUSION}"
 
 
-def with_cpu_options(flags: str, multi_output: bool = True) -> str:
+def with_cpu_options(flags: str, multi_output: bool = False) -> str:
     """``flags`` (an XLA_FLAGS value) with :data:`CPU_OPTIONS` added (without
     :data:`MULTI_OUTPUT_FUSION` if not ``multi_output``), unless they set XLA's backend extra
     options already (a user's own setting is kept as it is)."""
@@ -73,7 +76,7 @@ def with_cpu_options(flags: str, multi_output: bool = True) -> str:
     return f"{flags} {entry}".strip()
 
 
-def use_cpu_options(multi_output: bool = True) -> bool:
+def use_cpu_options(multi_output: bool = False) -> bool:
     """Add :data:`CPU_OPTIONS` (:func:`with_cpu_options`) to this process's ``XLA_FLAGS`` (and
     so to its subprocesses'). It takes effect only if JAX has not started its CPU backend yet
     (before the first computation or device query). Returns whether ``XLA_FLAGS`` changed."""
@@ -81,6 +84,17 @@ def use_cpu_options(multi_output: bool = True) -> bool:
     new = with_cpu_options(flags, multi_output)
     os.environ["XLA_FLAGS"] = new
     return new != flags
+
+
+def with_multi_output_fusion(flags: str) -> str:
+    """``flags`` (an XLA_FLAGS value) with :data:`MULTI_OUTPUT_FUSION` among XLA's backend extra
+    options (added to the entry that sets them, or as a new entry)."""
+    if MULTI_OUTPUT_FUSION in flags:
+        return flags
+    key = "--xla_backend_extra_options="
+    if key in flags:
+        return flags.replace(key, f"{key}{MULTI_OUTPUT_FUSION},", 1)
+    return f"{flags} {key}{MULTI_OUTPUT_FUSION}".strip()
 
 
 def multi_output_fusion() -> bool:
