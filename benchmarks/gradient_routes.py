@@ -237,6 +237,16 @@ def _main_loop(compiled) -> tuple:
     return comps, max(bodies, key=lambda b: sum(_thunks(comps, b).values()))
 
 
+def _batched_step(batch: int, steps: int):
+    """The fast engine's ``vmap`` over ``batch`` vibration amplitudes, ``steps`` steps, compiled
+    on one device: ``(compiled, compile_s, batched scenario, HLO computations, loop body)``."""
+    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
+    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, batch)})
+    fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
+    compiled, compile_s = compile_timed(fn, batched)
+    return (compiled, compile_s, batched, *_main_loop(compiled))
+
+
 def part_batched(batch: int, steps: int, show) -> dict:
     """The batched fast engine at ``batch``: two-arm steps/s on every core (``bench``'s own
     section-2 measurement, in a fresh process with one XLA:CPU device per core, which inherits
@@ -245,12 +255,8 @@ def part_batched(batch: int, steps: int, show) -> dict:
     cores = os.cpu_count() or 1
     show(f"batched: fast engine, {batch} x {steps}, {cores} devices")
     row = batch_subprocess(cores, [batch], steps, "fast", "float64", QUICK)[0]
-    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
-    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, batch)})
     show(f"batched: counting the thunks of one device's step, {batch} x {steps}")
-    fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
-    compiled, _ = compile_timed(fn, batched)
-    comps, body = _main_loop(compiled)
+    _, _, _, comps, body = _batched_step(batch, steps)
     stages = _written_by_stage(comps, body)
     return {"batch": batch, "steps": steps, "devices": row.get("devices"),
             "compile_s": row.get("compile_s"), "steps_per_s": row.get("steps_per_s"),
@@ -271,12 +277,8 @@ def part_profile(batch: int, steps: int, show) -> dict:
     share of the call it spent in thunks; and the call's wall time without the profiler."""
     import tempfile
 
-    sc = jb.paper_scenario("hybrid_external", n_steps=steps)
-    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": np.linspace(0, 20, batch)})
     show(f"profile: compiling the fast engine's batch, {batch} x {steps}, one device")
-    fn = jax.jit(jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)))
-    compiled, compile_s = compile_timed(fn, batched)
-    comps, body = _main_loop(compiled)
+    compiled, compile_s, batched, comps, body = _batched_step(batch, steps)
     where = {}  # instruction name -> (opcode, stage), the loop body and its branches
     for op, line in _instructions(comps, body):
         where[line.split("=", 1)[0].strip().lstrip("%")] = (op, _stage_of(line))
@@ -464,9 +466,10 @@ def _tables(doc: dict) -> list:
                   "per step (their outputs, read back by the next thunks).", ""]
         if "by_stage" in b:
             lines += ["| stage (`kernels.step.STAGES`) | thunks per step | elements written per "
-                      "batch element and step | fused operations per batch element and step |",
-                      "|---|---|---|---|"]
+                      "batch element and step | elements read | fused operations |",
+                      "|---|---|---|---|---|"]
             lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} | "
+                      f"{v.get('values_read_per_element_step', float('nan')):,.0f} | "
                       f"{v.get('operations_per_element_step', float('nan')):,.0f} |"
                       for k, v in b["by_stage"].items()]
             lines += ["", "A fusion cut (a conditional) counts its outputs and the fusions of "
