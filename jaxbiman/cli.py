@@ -611,9 +611,9 @@ def main(argv=None) -> int:
         configure_jax(args.cpu_devices or 1, None)  # compile times without the cache
     else:
         # multi-output fusion speeds up the fast engine's batches and slows the reference
-        # engine and the gradient (kernels.xla): only a sweep, all batches, turns it on
+        # engine and the gradient (kernels.xla): only a sweep on the fast engine turns it on
         configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR,
-                      multi_output=args.command == "sweep")
+                      multi_output=args.command == "sweep" and args.engine == "fast")
     debug = args.debug or os.environ.get("JAXBIMAN_DEBUG", "") not in ("", "0")
     try:
         return args.func(args)

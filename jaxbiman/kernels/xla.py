@@ -37,13 +37,13 @@ backend options, read once when JAX starts its CPU backend, so the command line 
   what the cuts are for) and merges the fusions that share inputs into kernels with several
   outputs, so the batched step reads each value once per kernel rather than once per output:
   on jax 0.10.2 the batched fast step fell from 2,739 thunks to 870 and from 15,107 elements
-  read per batch element and step to 8,603, and ran 1.5-1.7x as fast (B = 1,024 on 2 devices;
-  docs/PERFORMANCE.md). With it the cuts only stop that merging, so :func:`cut` is the identity
-  in a process that sets it (:func:`multi_output_fusion`). It is only for the fast engine's
-  batches: one reference rollout compiled in 204 s instead of 21 and ran 4.5x slower under it,
+  read per batch element and step to 8,603 (B = 64), and ran 1.46x as fast in the median of
+  seven side-by-side rounds (1.03-2.02x; B = 1,024 on 2 devices; docs/PERFORMANCE.md). With
+  it the cuts only stop that merging, so :func:`cut` is the identity in a process that sets it
+  (:func:`multi_output_fusion`). It is only for the fast engine's batches: one reference rollout compiled in 204 s instead of 21 and ran 4.5x slower under it,
   and the fast engine's reverse-mode update (4 x 300 steps) ran 1.9x slower than the stored
-  default figure, so only ``jaxbiman sweep`` sets it (and the bench's batched fast rows, which
-  measure what a sweep runs).
+  default figure, so only ``jaxbiman sweep`` on the fast engine sets it (and the bench's batched
+  fast rows, which measure what such a sweep runs).
 """
 
 from __future__ import annotations
@@ -101,6 +101,7 @@ def multi_output_fusion() -> bool:
     """Whether this process's ``XLA_FLAGS`` turn on XLA:CPU's multi-output fusion (as
     :data:`CPU_OPTIONS` does); read when a step is traced."""
     return MULTI_OUTPUT_FUSION in os.environ.get("XLA_FLAGS", "")
+
 
 #: switch the fusion cuts off (to measure what they buy, or if a JAX release breaks them).
 enabled = True
