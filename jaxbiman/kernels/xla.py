@@ -40,10 +40,11 @@ backend options, read once when JAX starts its CPU backend, so the command line 
   read per batch element and step to 8,603 (B = 64), and ran 1.46x as fast in the median of
   seven side-by-side rounds (1.03-2.02x; B = 1,024 on 2 devices; docs/PERFORMANCE.md). With
   it the cuts only stop that merging, so :func:`cut` is the identity in a process that sets it
-  (:func:`multi_output_fusion`). It is only for the fast engine's batches: one reference rollout compiled in 204 s instead of 21 and ran 4.5x slower under it,
-  and the fast engine's reverse-mode update (4 x 300 steps) ran 1.9x slower than the stored
-  default figure, so only ``jaxbiman sweep`` on the fast engine sets it (and the bench's batched
-  fast rows, which measure what such a sweep runs).
+  (:func:`multi_output_fusion`). It is only for the fast engine's batches: one reference
+  rollout compiled in 204 s instead of 21 and ran 4.5x slower under it, and the fast engine's
+  reverse-mode update (4 x 300 steps) ran 1.9x slower than the stored default figure, so only
+  ``jaxbiman sweep`` on the fast engine sets it (and the bench's batched fast rows, which
+  measure what such a sweep runs).
 """
 
 from __future__ import annotations
