@@ -55,16 +55,18 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["cut", "enabled", "token", "advance", "ONE_KERNEL_LOOPS", "MULTI_OUTPUT_FUSION",
-           "CPU_OPTIONS", "use_cpu_options", "with_cpu_options", "with_multi_output_fusion",
-           "multi_output_fusion"]
+           "EXTRA_OPTIONS", "CPU_OPTIONS", "use_cpu_options", "with_cpu_options",
+           "with_multi_output_fusion", "multi_output_fusion"]
 
 #: XLA:CPU backend option: each loop under 400 kB of traffic per iteration (the rollout of one
 #: scenario on either engine; not a batch of 4) compiled as one kernel.
 ONE_KERNEL_LOOPS = "xla_cpu_small_while_loop_byte_threshold=400000"
 #: XLA:CPU backend option: multi-output fusion, which never duplicates work.
 MULTI_OUTPUT_FUSION = "xla_cpu_use_multi_output_fusion"
+#: the XLA_FLAGS key of XLA's backend extra options (a comma-separated list).
+EXTRA_OPTIONS = "--xla_backend_extra_options="
 #: the XLA_FLAGS entry of ``jaxbiman sweep`` (both options; the other commands set the first).
-CPU_OPTIONS = f"--xla_backend_extra_options={ONE_KERNEL_LOOPS},{MULTI_OUTPUT_FUSION}"
+CPU_OPTIONS = f"{EXTRA_OPTIONS}{ONE_KERNEL_LOOPS},{MULTI_OUTPUT_FUSION}"
 
 
 def with_cpu_options(flags: str, multi_output: bool = False) -> str:
@@ -73,7 +75,7 @@ def with_cpu_options(flags: str, multi_output: bool = False) -> str:
     options already (a user's own setting is kept as it is)."""
     if "xla_backend_extra_options" in flags:
         return flags
-    entry = CPU_OPTIONS if multi_output else f"--xla_backend_extra_options={ONE_KERNEL_LOOPS}"
+    entry = CPU_OPTIONS if multi_output else f"{EXTRA_OPTIONS}{ONE_KERNEL_LOOPS}"
     return f"{flags} {entry}".strip()
 
 
@@ -92,10 +94,9 @@ def with_multi_output_fusion(flags: str) -> str:
     options (added to the entry that sets them, or as a new entry)."""
     if MULTI_OUTPUT_FUSION in flags:
         return flags
-    key = "--xla_backend_extra_options="
-    if key in flags:
-        return flags.replace(key, f"{key}{MULTI_OUTPUT_FUSION},", 1)
-    return f"{flags} {key}{MULTI_OUTPUT_FUSION}".strip()
+    if EXTRA_OPTIONS in flags:
+        return flags.replace(EXTRA_OPTIONS, f"{EXTRA_OPTIONS}{MULTI_OUTPUT_FUSION},", 1)
+    return f"{flags} {EXTRA_OPTIONS}{MULTI_OUTPUT_FUSION}".strip()
 
 
 def multi_output_fusion() -> bool:
