@@ -9,7 +9,8 @@ again replaces its own entry), and all of them rendered into ``gradient_routes.m
   the update over its forward, and the number of updates from which the fast engine's faster
   updates repay its longer compile (what ``tuning.gradient_engine`` decides on);
 * ``forward-mode``: the same gradient by forward mode (``jax.jacfwd``: the 19 tangents vmapped,
-  no tape) beside reverse mode, on the fast engine;
+  no tape) beside reverse mode, on the fast engine; ``forward-mode-all`` forward mode alone at
+  every adaptation gain of the controller (:data:`ALL_GAINS`, 43 log-gains);
 * ``thunks``: one paper rollout on each engine: the XLA:CPU thunks (top-level HLO
   instructions) its compiled step runs, the time per step and per thunk, and the cost of a
   ``lax.scan`` step that does almost nothing;
@@ -21,11 +22,15 @@ again replaces its own entry), and all of them rendered into ``gradient_routes.m
   its fusions read;
 * ``profile``: the batched fast engine's step on one device, one call traced by
   ``jax.profiler``: the thunks' run time per stage and kind, and how busy each of XLA:CPU's
-  worker threads is.
+  worker threads is;
+* ``gradient-profile``: the fast engine's robust tuning update traced the same way: its run
+  time per pass (forward sweep, the backward's recomputed forward, the transposed step) and
+  stage, beside the batch's forward (what a hand-written adjoint of a stage could save).
 
     python benchmarks/gradient_routes.py [--part thunks,batched,profile,engines,
-        forward-mode,compile-options]
+        forward-mode,forward-mode-all,compile-options,gradient-profile]
         [--batches 4,16] [--steps 4800] [--fm-batch 4] [--fm-steps 300]
+        [--gp-batch 64] [--gp-steps 200]
 """
 
 from __future__ import annotations
@@ -55,6 +60,9 @@ from jaxbiman.kernels.step import STAGES  # noqa: E402
 HERE = pathlib.Path(__file__).resolve().parent
 PUSH_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)}
 UPDATES = 20  # tune_robust's default number of updates: the gradient_engine row uses it
+#: every adaptation gain of the controller (43 log-gains): forward mode's cost grows with them
+ALL_GAINS = ROBUST_PATHS + ("controller.task.q_damping", "controller.joint.q_force",
+                            "controller.joint.q_stiffness", "controller.joint.q_damping")
 
 
 def _run_s(compiled, *args) -> float:
@@ -64,9 +72,9 @@ def _run_s(compiled, *args) -> float:
     return time.perf_counter() - t0
 
 
-def _objective(batch: int, steps: int, engine: str):
+def _objective(batch: int, steps: int, engine: str, paths=ROBUST_PATHS):
     sc = jb.paper_scenario("hybrid_external", n_steps=steps)
-    return tuning.RobustObjective(sc, ROBUST_PATHS, sweep.sample(PUSH_BOX, batch, seed=0),
+    return tuning.RobustObjective(sc, paths, sweep.sample(PUSH_BOX, batch, seed=0),
                                   engine=engine)
 
 
@@ -80,7 +88,7 @@ def _timed(fn, theta) -> dict:
 def part_engines(batches, steps, show):
     """Yields one row per batch as soon as it is measured."""
     for batch in batches:
-        row = {"batch": batch, "steps": steps}
+        row = {"batch": batch, "steps": steps, "date": time.strftime("%Y-%m-%d")}
         for engine in ("reference", "fast"):
             obj = _objective(batch, steps, engine)
             theta = obj.theta0()
@@ -97,17 +105,21 @@ def part_engines(batches, steps, show):
         yield row
 
 
-def part_forward_mode(batch, steps, show) -> dict:
-    obj = _objective(batch, steps, "fast")
+def part_forward_mode(batch, steps, show, paths=ROBUST_PATHS, reverse=True) -> dict:
+    """Forward mode (``jax.jacfwd``) beside the forward and, if ``reverse``, reverse mode,
+    for the log-gains at ``paths``."""
+    obj = _objective(batch, steps, "fast", paths)
     theta = obj.theta0()
     out = {"batch": batch, "steps": steps, "engine": "fast",
            "gains": int(sum(v.size for v in theta.values()))}
-    for name, fn in (("forward", obj), ("reverse", jax.value_and_grad(obj)),
-                     ("forward_mode", jax.jacfwd(obj))):
-        show(f"forward-mode: {name}, {batch} x {steps}")
+    passes = {"forward": obj, "reverse": jax.value_and_grad(obj), "forward_mode": jax.jacfwd(obj)}
+    if not reverse:
+        del passes["reverse"]
+    for name, fn in passes.items():
+        show(f"forward-mode: {name}, {batch} x {steps}, {out['gains']} gains")
         out[name] = _timed(fn, theta)
-    for name in ("reverse", "forward_mode"):
-        out[f"{name}_ratio"] = out[name]["run_s"] / out["forward"]["run_s"]
+        if name != "forward":
+            out[f"{name}_ratio"] = out[name]["run_s"] / out["forward"]["run_s"]
     return out
 
 
@@ -270,45 +282,57 @@ def part_batched(batch: int, steps: int, show) -> dict:
                                                        key=lambda kv: -kv[1][1])}}
 
 
-def part_profile(batch: int, steps: int, show) -> dict:
-    """Where the batched step's time goes: the fast engine at ``batch`` on one device, one call
-    traced by ``jax.profiler`` (XLA:CPU records each thunk it runs, and on which worker
-    thread). Per stage (:func:`_stage_of`) the thunks' summed run time; per worker thread the
-    share of the call it spent in thunks; and the call's wall time without the profiler."""
+def _traced(compiled, args, where: dict) -> tuple:
+    """One call of ``compiled(*args)`` traced by ``jax.profiler`` (XLA:CPU records each thunk
+    it runs, and on which worker thread). ``where`` maps a thunk's instruction name to
+    ``(opcode, key)``. Returns ``(traced_s, ns per key, ns per thunk kind, thunks per kind,
+    busy share per worker thread)``; containers (loops, conditionals, calls) are left out,
+    their thunks counted."""
     import tempfile
 
-    show(f"profile: compiling the fast engine's batch, {batch} x {steps}, one device")
-    compiled, compile_s, batched, comps, body = _batched_step(batch, steps)
-    where = {}  # instruction name -> (opcode, stage), the loop body and its branches
-    for op, line in _instructions(comps, body):
-        where[line.split("=", 1)[0].strip().lstrip("%")] = (op, _stage_of(line))
-    _run_s(compiled, batched)
-    wall_s = min(_run_s(compiled, batched) for _ in range(3))
-    show("profile: one traced call")
     with tempfile.TemporaryDirectory() as tmp:
         jax.profiler.start_trace(tmp)
-        traced_s = _run_s(compiled, batched)
+        traced_s = _run_s(compiled, *args)
         jax.profiler.stop_trace()
         trace = next(pathlib.Path(tmp).rglob("*.xplane.pb"))
         data = jax.profiler.ProfileData.from_serialized_xspace(trace.read_bytes())
-    stage_ns, kind_ns, kind_n, threads = (collections.Counter(), collections.Counter(),
-                                          collections.Counter(), {})
+    key_ns, kind_ns, kind_n, threads = (collections.Counter(), collections.Counter(),
+                                        collections.Counter(), {})
     for plane in data.planes:
         for line in plane.lines:
             busy, first, last = 0, None, None
             for ev in line.events:
-                op, stage = where.get(ev.name, (None, None))
+                op, key = where.get(ev.name, (None, None))
                 if op is None or op in ("conditional", "while", "call"):
                     continue  # not a thunk of the step, or a container of thunks counted
                 busy += ev.duration_ns
                 first = ev.start_ns if first is None else min(first, ev.start_ns)
                 last = max(last or 0, ev.start_ns + ev.duration_ns)
-                stage_ns[stage] += ev.duration_ns
+                key_ns[key] += ev.duration_ns
                 kind = "fusion" if op == "fusion" else op
                 kind_ns[kind] += ev.duration_ns
                 kind_n[kind] += 1
             if first is not None:
                 threads[line.name] = busy / (last - first)
+    return traced_s, key_ns, kind_ns, kind_n, threads
+
+
+def _name(line: str) -> str:
+    return line.split("=", 1)[0].strip().lstrip("%")
+
+
+def part_profile(batch: int, steps: int, show) -> dict:
+    """Where the batched step's time goes: the fast engine at ``batch`` on one device, one call
+    traced (:func:`_traced`). Per stage (:func:`_stage_of`) the thunks' summed run time; per
+    worker thread the share of the call it spent in thunks; and the call's wall time without
+    the profiler."""
+    show(f"profile: compiling the fast engine's batch, {batch} x {steps}, one device")
+    compiled, compile_s, batched, comps, body = _batched_step(batch, steps)
+    where = {_name(line): (op, _stage_of(line)) for op, line in _instructions(comps, body)}
+    _run_s(compiled, batched)
+    wall_s = min(_run_s(compiled, batched) for _ in range(3))
+    show("profile: one traced call")
+    traced_s, stage_ns, kind_ns, kind_n, threads = _traced(compiled, (batched,), where)
     total = sum(stage_ns.values())
     return {"batch": batch, "steps": steps, "compile_s": compile_s, "wall_s": wall_s,
             "traced_s": traced_s, "steps_per_s": batch * steps / wall_s,
@@ -316,6 +340,76 @@ def part_profile(batch: int, steps: int, show) -> dict:
             "us_per_thunk": {k: kind_ns[k] / kind_n[k] / 1e3 for k in kind_n},
             "thunks_by_kind_per_step": {k: kind_n[k] / steps for k in kind_n},
             "stage_share": {k: v / total for k, v in stage_ns.most_common()}}
+
+
+#: the passes of a checkpointed reverse-mode update, from an instruction's ``op_name``
+PASSES = ("forward sweep", "backward: recomputed forward", "backward: transposed")
+
+
+def _pass_of(line: str) -> str:
+    """Which pass of ``value_and_grad`` with ``jax.checkpoint`` per step an instruction runs
+    in (:data:`PASSES`): the backward sweep's ops are named ``transpose(jvp(...))`` and its
+    recomputation of the step ``.../rematted_computation/...``."""
+    m = re.search(r'op_name="([^"]*)"', line)
+    name = m.group(1) if m else ""
+    if "transpose(" not in name:
+        return PASSES[0]
+    return PASSES[1] if "rematted_computation" in name else PASSES[2]
+
+
+def _lowered_compiled(fn, *args) -> tuple:
+    """``jax.jit(fn)`` lowered and compiled for ``args``: ``(compiled, lower_s, compile_s)``
+    (JAX's tracing and lowering, then XLA's compile)."""
+    t0 = time.perf_counter()
+    lowered = jax.jit(fn).lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    return compiled, t1 - t0, time.perf_counter() - t1
+
+
+def _loop_thunks(comps: dict, key) -> dict:
+    """instruction name -> ``(opcode, key(line))`` for the thunks of every loop body."""
+    bodies = {m.group(1) for body in comps.values() for line in body
+              if _opcode(line) == "while" and (m := re.search(r"body=%?([\w.\-]+)", line))}
+    return {_name(line): (op, key(line)) for b in bodies for op, line in _instructions(comps, b)}
+
+
+def part_gradient_profile(batch: int, steps: int, show) -> dict:
+    """Where the fast engine's robust tuning update spends its time, by pass (:data:`PASSES`)
+    and stage: ``value_and_grad`` of the RobustObjective (19 log-gains, ``batch`` push
+    conditions, ``steps`` steps) on one device, beside the batch's forward (cost only), one
+    call of each traced (:func:`_traced`); each pass's thunk time is also given over the
+    forward's (both summed over the worker threads, loops only). The share of the transposed
+    arm stages (sensing, physics) bounds what a hand-written adjoint of the RNEA/CRBA could
+    save. The compile time is split into JAX's tracing and lowering and XLA's compile."""
+    obj = _objective(batch, steps, "fast")
+    theta = obj.theta0()
+    out = {"batch": batch, "steps": steps, "gains": int(sum(v.size for v in theta.values()))}
+    loop_ns = {}
+    for name, fn in (("forward", obj), ("update", jax.value_and_grad(obj))):
+        show(f"gradient profile: lowering and compiling the {name}, {batch} x {steps}")
+        compiled, lower_s, compile_s = _lowered_compiled(fn, theta)
+        where = _loop_thunks(_computations(compiled.as_text()),
+                             lambda line: (_pass_of(line), _stage_of(line)))
+        _run_s(compiled, theta)
+        run_s = min(_run_s(compiled, theta) for _ in range(3))
+        show(f"gradient profile: one traced call of the {name}")
+        traced_s, key_ns, _, _, threads = _traced(compiled, (theta,), where)
+        loop_ns[name] = key_ns
+        out[name] = {"lower_s": lower_s, "compile_s": compile_s, "run_s": run_s,
+                     "traced_s": traced_s, "threads_busy": threads,
+                     "loop_thunk_s": sum(key_ns.values()) / 1e9}
+    out["ratio"] = out["update"]["run_s"] / out["forward"]["run_s"]
+    fwd_ns = sum(loop_ns["forward"].values())
+    by_pass = collections.Counter()
+    for (ps, _), ns in loop_ns["update"].items():
+        by_pass[ps] += ns
+    total = sum(by_pass.values())
+    out["pass_share"] = {k: by_pass[k] / total for k in PASSES}
+    out["pass_over_forward"] = {k: by_pass[k] / fwd_ns for k in PASSES}
+    out["share"] = {f"{ps} / {st}": v / total for (ps, st), v in loop_ns["update"].most_common()}
+    out["forward_share"] = {st: v / fwd_ns for (_, st), v in loop_ns["forward"].most_common()}
+    return out
 
 
 def part_thunks(show) -> dict:
@@ -370,6 +464,11 @@ def _f(x, unit="s"):
     return "-" if x is None else f"{x:.3g} {unit}".strip()
 
 
+def _n(x) -> str:
+    """A count with thousands separators; "-" where an older run did not measure it."""
+    return "-" if x is None else f"{x:,.0f}"
+
+
 def markdown(doc: dict) -> str:
     lines = ["# Routes to the tuning gradient and the one-rollout speed (issue 21)", "",
              f"Written by `python benchmarks/gradient_routes.py` ({doc.get('machine', '')}; "
@@ -392,7 +491,8 @@ def _tables(doc: dict) -> list:
         for r in doc["engines"]:
             for e in ("reference", "fast"):
                 f, u = r[f"{e}_forward"], r[f"{e}_update"]
-                lines.append(f"| {r['batch']} x {r['steps']} | {e} | {_f(f['compile_s'])} / "
+                when = f" ({r['date']})" if "date" in r else ""
+                lines.append(f"| {r['batch']} x {r['steps']}{when} | {e} | {_f(f['compile_s'])} / "
                              f"{_f(f['run_s'])} | {_f(u['compile_s'])} / {_f(u['run_s'])} | "
                              f"{r[f'{e}_ratio']:.2f}x | {u['temp_mib']:.0f} MiB |")
         lines += ["", "| batch x steps | speed of the fast update (reference time / fast "
@@ -406,14 +506,19 @@ def _tables(doc: dict) -> list:
                          f"{'never' if be is None else f'{be:.1f} updates'} | "
                          f"{r['auto_pick']} |")
         lines.append("")
-    if "forward_mode" in doc:
-        m = doc["forward_mode"]
-        lines += ["## Forward mode against reverse mode", "",
+    for key in ("forward_mode", "forward_mode_all"):
+        if key not in doc:
+            continue
+        m = doc[key]
+        lines += ["## Forward mode against reverse mode" if key == "forward_mode" else
+                  "## Forward mode at every adaptation gain", "",
                   f"Fast engine, {m['batch']} x {m['steps']} steps, {m['gains']} log-gains.", "",
                   "| pass | compile | run | x forward | XLA temp |", "|---|---|---|---|---|"]
         for name, label in (("forward", "forward (cost only)"),
                             ("reverse", "reverse mode, checkpoint per step"),
                             ("forward_mode", "forward mode (jacfwd)")):
+            if name not in m:
+                continue
             r = m[name]
             ratio = "1" if name == "forward" else f"{m[f'{name}_ratio']:.2f}"
             lines.append(f"| {label} | {_f(r['compile_s'])} | {_f(r['run_s'])} | {ratio} | "
@@ -469,12 +574,41 @@ def _tables(doc: dict) -> list:
                       "batch element and step | elements read | fused operations |",
                       "|---|---|---|---|---|"]
             lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} | "
-                      f"{v.get('values_read_per_element_step', float('nan')):,.0f} | "
-                      f"{v.get('operations_per_element_step', float('nan')):,.0f} |"
+                      f"{_n(v.get('values_read_per_element_step'))} | "
+                      f"{_n(v.get('operations_per_element_step'))} |"
                       for k, v in b["by_stage"].items()]
             lines += ["", "A fusion cut (a conditional) counts its outputs and the fusions of "
                       "its branch that never runs, so the counts overstate the traffic by the "
                       "same rule before and after a change.", ""]
+    if "gradient_profile" in doc:
+        g = doc["gradient_profile"]
+        f, u = g["forward"], g["update"]
+        busy = ", ".join(f"{v:.0%}" for v in u["threads_busy"].values())
+        lines += ["## The robust tuning update: where its time goes", "",
+                  f"`value_and_grad` of the RobustObjective on the fast engine, {g['gains']} "
+                  f"log-gains, {g['batch']} push conditions x {g['steps']} steps, "
+                  "`jax.checkpoint` per step, one XLA:CPU device, beside the batch's forward "
+                  "(cost only). One call of each traced by `jax.profiler`; a thunk's time "
+                  "counts in the pass and stage of its root instruction, summed over the "
+                  "worker threads, loops only.", "",
+                  "| | JAX trace + lowering | XLA compile | run | loop thunks (summed over "
+                  "threads) |", "|---|---|---|---|---|"]
+        for name, r in (("forward", f), ("update", u)):
+            lines.append(f"| {name} | {_f(r['lower_s'])} | {_f(r['compile_s'])} | "
+                         f"{_f(r['run_s'])} | {_f(r['loop_thunk_s'])} |")
+        lines += ["", f"The update runs in **{g['ratio']:.2f}x** the forward's wall time "
+                  f"(its worker threads busy {busy}).", "",
+                  "| pass of the update | share of its thunk time | x the forward's thunk "
+                  "time |", "|---|---|---|"]
+        lines += [f"| {k} | {v:.1%} | {g['pass_over_forward'][k]:.2f} |"
+                  for k, v in g["pass_share"].items()]
+        lines += ["", "| pass / stage | share of the update | stage's share of the forward |",
+                  "|---|---|---|"]
+        lines += [f"| {k} | {v:.1%} | "
+                  + (f"{g['forward_share'].get(k.split(' / ')[1], 0):.1%} |"
+                     if k.startswith(PASSES[0]) else "|")
+                  for k, v in g["share"].items() if v >= 0.005]
+        lines.append("")
     if "profile" in doc:
         r = doc["profile"]
         busy = ", ".join(f"{v:.0%}" for v in r["threads_busy"].values())
@@ -502,6 +636,8 @@ def main(argv=None):
     p.add_argument("--fm-batch", type=int, default=4)
     p.add_argument("--fm-steps", type=int, default=300)
     p.add_argument("--batched-batch", type=int, default=1024)
+    p.add_argument("--gp-batch", type=int, default=64)
+    p.add_argument("--gp-steps", type=int, default=200)
     p.add_argument("--out", default=str(HERE / "gradient_routes"))
     a = p.parse_args(argv)
     path = pathlib.Path(a.out)
@@ -533,10 +669,16 @@ def main(argv=None):
     if "profile" in parts:
         out["profile"] = part_profile(a.batched_batch, 40, show)
         save()
+    if "gradient-profile" in parts:
+        out["gradient_profile"] = part_gradient_profile(a.gp_batch, a.gp_steps, show)
+        save()
     if "engines" in parts:
-        out["engines"] = []
-        for row in part_engines([int(b) for b in a.batches.split(",")], a.steps, show):
+        batches = [int(b) for b in a.batches.split(",")]
+        # rows of other batch sizes, measured before, stay
+        out["engines"] = [r for r in out.get("engines", []) if r["batch"] not in batches]
+        for row in part_engines(batches, a.steps, show):
             out["engines"].append(row)
+            out["engines"].sort(key=lambda r: r["batch"])
             save()
     if "compile-options" in parts:
         out["compile_options"] = {"batch": a.fm_batch, "steps": a.fm_steps,
@@ -544,6 +686,10 @@ def main(argv=None):
         save()
     if "forward-mode" in parts:
         out["forward_mode"] = part_forward_mode(a.fm_batch, a.fm_steps, show)
+        save()
+    if "forward-mode-all" in parts:
+        out["forward_mode_all"] = part_forward_mode(a.fm_batch, a.fm_steps, show, ALL_GAINS,
+                                                    reverse=False)
         save()
     print(markdown(doc))
 
