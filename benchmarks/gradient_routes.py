@@ -112,10 +112,9 @@ def part_forward_mode(batch, steps, show, paths=ROBUST_PATHS, reverse=True) -> d
     theta = obj.theta0()
     out = {"batch": batch, "steps": steps, "engine": "fast",
            "gains": int(sum(v.size for v in theta.values()))}
-    passes = {"forward": obj, "reverse": jax.value_and_grad(obj), "forward_mode": jax.jacfwd(obj)}
-    if not reverse:
-        del passes["reverse"]
-    for name, fn in passes.items():
+    passes = [("forward", obj)] + ([("reverse", jax.value_and_grad(obj))] if reverse else []) + [
+        ("forward_mode", jax.jacfwd(obj))]
+    for name, fn in passes:
         show(f"forward-mode: {name}, {batch} x {steps}, {out['gains']} gains")
         out[name] = _timed(fn, theta)
         if name != "forward":
@@ -242,11 +241,22 @@ def _elements(line: str, op: str) -> int:
                for dims in re.findall(r"\b(?:pred|[suf]\d+)\[([\d,]*)\]", lhs))
 
 
+def _loop_bodies(comps: dict) -> list:
+    """The names of the bodies of every while loop in the HLO computations ``comps``."""
+    return list(dict.fromkeys(
+        m.group(1) for body in comps.values() for line in body
+        if _opcode(line) == "while" and (m := re.search(r"body=%?([\w.\-]+)", line))))
+
+
+def _where(comps: dict, bodies, key) -> dict:
+    """instruction name -> ``(opcode, key(line))`` for the thunks of the loop ``bodies``
+    (:func:`_instructions`): what :func:`_traced` files a traced thunk under."""
+    return {_name(line): (op, key(line)) for b in bodies for op, line in _instructions(comps, b)}
+
+
 def _main_loop(compiled) -> tuple:
     comps = _computations(compiled.as_text())
-    bodies = [m.group(1) for body in comps.values() for line in body
-              if _opcode(line) == "while" and (m := re.search(r"body=%?([\w.\-]+)", line))]
-    return comps, max(bodies, key=lambda b: sum(_thunks(comps, b).values()))
+    return comps, max(_loop_bodies(comps), key=lambda b: sum(_thunks(comps, b).values()))
 
 
 def _batched_step(batch: int, steps: int):
@@ -328,7 +338,7 @@ def part_profile(batch: int, steps: int, show) -> dict:
     the profiler."""
     show(f"profile: compiling the fast engine's batch, {batch} x {steps}, one device")
     compiled, compile_s, batched, comps, body = _batched_step(batch, steps)
-    where = {_name(line): (op, _stage_of(line)) for op, line in _instructions(comps, body)}
+    where = _where(comps, [body], _stage_of)
     _run_s(compiled, batched)
     wall_s = min(_run_s(compiled, batched) for _ in range(3))
     show("profile: one traced call")
@@ -367,13 +377,6 @@ def _lowered_compiled(fn, *args) -> tuple:
     return compiled, t1 - t0, time.perf_counter() - t1
 
 
-def _loop_thunks(comps: dict, key) -> dict:
-    """instruction name -> ``(opcode, key(line))`` for the thunks of every loop body."""
-    bodies = {m.group(1) for body in comps.values() for line in body
-              if _opcode(line) == "while" and (m := re.search(r"body=%?([\w.\-]+)", line))}
-    return {_name(line): (op, key(line)) for b in bodies for op, line in _instructions(comps, b)}
-
-
 def part_gradient_profile(batch: int, steps: int, show) -> dict:
     """Where the fast engine's robust tuning update spends its time, by pass (:data:`PASSES`)
     and stage: ``value_and_grad`` of the RobustObjective (19 log-gains, ``batch`` push
@@ -389,8 +392,8 @@ def part_gradient_profile(batch: int, steps: int, show) -> dict:
     for name, fn in (("forward", obj), ("update", jax.value_and_grad(obj))):
         show(f"gradient profile: lowering and compiling the {name}, {batch} x {steps}")
         compiled, lower_s, compile_s = _lowered_compiled(fn, theta)
-        where = _loop_thunks(_computations(compiled.as_text()),
-                             lambda line: (_pass_of(line), _stage_of(line)))
+        comps = _computations(compiled.as_text())
+        where = _where(comps, _loop_bodies(comps), lambda line: (_pass_of(line), _stage_of(line)))
         _run_s(compiled, theta)
         run_s = min(_run_s(compiled, theta) for _ in range(3))
         show(f"gradient profile: one traced call of the {name}")
