@@ -6,13 +6,17 @@ holds, <= 0 when it fails, continuous across the boundary; :mod:`jaxbiman.failur
 scalar parameter, for every point of a grid of other parameters at once: each iteration is one
 batched rollout of the margin and its derivative along the parameter (forward mode,
 ``jax.jvp``: no tape, one tangent) at two values per point, then a safeguarded Newton step per
-point. Newton is taken from the holding end only: there the margin is the distance to failure
-(nearly linear in a disturbance's amplitude), while on the failing side it is the one-step
-overshoot of the failing check (near zero, flat), which carries no distance. The two trials
-straddle the Newton root by tol/4 on each side, so a good prediction closes the bracket in one
-iteration; where Newton leaves the bracket, or its step did not halve since the last Newton
-iteration (rtsafe's safeguard, which stops a creeping Newton), the trials are the bracket's
-trisection points (a guaranteed factor 3 per iteration).
+point. The bracket's low end is the holding side: the failure lies towards larger values of
+the parameter, so a margin that falls towards it has a negative slope. Newton is taken from the
+holding end only: there the margin is the distance to failure (nearly linear in a
+disturbance's amplitude), while on the failing side it is the one-step overshoot of the failing
+check (near zero, flat), which carries no distance. The two trials straddle the Newton root by
+tol/4 on each side, so a good prediction closes the bracket in one iteration; where the root is
+not inside the bracket (at a jump it lies far past the failing end), or its step is more than
+half the last Newton iteration's (rtsafe's safeguard, which stops a creeping Newton; trisections
+in between keep it), the trials are the bracket's trisection points (a guaranteed factor 3 per
+iteration: where the root keeps lying past the bracket, as at most jumps, a point closes in
+ceil(log3((hi - lo) / tol)) iterations).
 
 :func:`sensitivity` differentiates the traced boundary with respect to gains by the implicit
 function theorem, d c / d theta = -(d margin / d theta) / (d margin / d along), at the last
@@ -41,8 +45,8 @@ from .simulate import evaluate
 from .sweep import batched_scenario, grid
 from .tuning import GAINS, log_gains, positive_gains, with_gains
 
-__all__ = ["Boundary", "boundary", "sensitivity", "sensitivity_table", "grid_boundary",
-           "STATUSES"]
+__all__ = ["Boundary", "boundary", "trace_crossings", "sensitivity", "sensitivity_table",
+           "grid_boundary", "STATUSES"]
 
 #: per-point outcome of a trace: ``found`` (the bracket closed around a crossing to ``tol``),
 #: ``above`` (the run holds at the bracket's top: the critical value is above it), ``below``
@@ -66,11 +70,14 @@ class Boundary:
         margin: (N,) ``Summary.margin`` at ``holds`` (at lo where ``below``); slope: (N,) its
             derivative along.
         status: (N,) one of :data:`STATUSES`.
-        jump: (N,) bool, a found point whose margin at ``holds`` is more than twice what its
-            slope removes over the final bracket: the run fails by a jump of the margin (an
-            instability within one step), not by a continuous crossing. The boundary is still
-            where the outcome changes, but the implicit derivative there is the linearised
-            margin's, not proven to be the jump's: check it by finite differences.
+        jump: (N,) bool, a found point not crossed continuously: a continuous crossing's
+            margin at ``holds`` falls towards the failure (towards ``fails``, larger values of
+            ``along``: ``slope < 0``) and by at least half itself over the final bracket
+            (``margin <= 2 |slope| (fails - holds)``). Otherwise (a rising or flat margin, or a
+            large one) the run fails by a jump of the margin (an instability within one step).
+            The boundary is still where the outcome changes, but the implicit derivative there
+            is the linearised margin's, not proven to be the jump's: check it by finite
+            differences.
         rollouts: (N,) rollouts that advanced each point (the two bracket ends included; two
             per iteration).
         batched_rollouts: rollouts run in all (the batch is evaluated whole each iteration,
@@ -152,6 +159,10 @@ def _checked(base: Scenario, along: str, across: dict, bracket, tol, max_iter):
                          f"scenario; allowed: {', '.join(scalar_fields(base))}")
     if along in across:
         raise ValueError(f"boundary: {along!r} is both traced (along) and swept (across)")
+    return _checked_search(bracket, tol, max_iter)
+
+
+def _checked_search(bracket, tol, max_iter):
     try:
         lo, hi = (float(b) for b in bracket)
     except (TypeError, ValueError):
@@ -183,17 +194,19 @@ def _newton(x, m, s):
 
 
 def _trials(holds, fails, m_h, s_h, tol, last_step):
-    """Two trial values per point, (2, N), and the Newton step they take (nan where none):
-    tol/2 apart around the Newton root from the holding end, or the bracket's trisection points
-    where Newton leaves the bracket or its step (from the holding end to the upper trial) did
-    not halve since the last Newton iteration (so a creeping Newton gives way)."""
+    """Two trial values per point, (2, N), where Newton is taken, (N,) bool, and its step:
+    tol/2 apart around the Newton root from the holding end (kept tol/4 inside the bracket), or
+    the bracket's trisection points where that root is not inside (holds, fails) or its step
+    (from the holding end to the upper trial) is more than half the last Newton iteration's
+    ``last_step`` (so a creeping Newton gives way)."""
     width = fails - holds
-    r = np.clip(_newton(holds, m_h, s_h), holds + tol / 4, fails - tol / 4)
+    root = _newton(holds, m_h, s_h)
+    r = np.clip(root, holds + tol / 4, fails - tol / 4)
     step = r + tol / 4 - holds
-    newton = (s_h < 0) & (r > holds) & (r < fails) & (step <= 0.5 * last_step)
+    newton = (s_h < 0) & (root > holds) & (root < fails) & (step <= 0.5 * last_step)
     x1 = np.where(newton, r - tol / 4, holds + width / 3)
     x2 = np.where(newton, r + tol / 4, holds + 2 * width / 3)
-    return np.stack([x1, x2]), np.where(newton, step, np.inf)
+    return np.stack([x1, x2]), newton, step
 
 
 def _narrowed(holds, fails, m_h, s_h, x, m, s, active):
@@ -212,6 +225,67 @@ def _narrowed(holds, fails, m_h, s_h, x, m, s, active):
     return holds, fails, m_h, s_h
 
 
+def trace_crossings(margin, n: int, bracket, tol, max_iter: int = 40, progress=None) -> dict:
+    """The root search of :func:`boundary` on any margin function of one parameter x.
+
+    Each call of ``margin`` evaluates two values of x per point: first the bracket's ends,
+    then, per point still open, the Newton pair or the trisection points (module doc). The
+    bracket's low end is the holding side: a point that holds at ``hi`` is ``above``, one that
+    fails at ``lo`` ``below``.
+
+    Args:
+        margin: callable, x (2, N) -> (margin, d margin / d x), both (2, N); a value holds
+            where its margin is > 0. Points already done are passed their holding value.
+        n: N, the number of independent points; bracket: (lo, hi) in the unit of x.
+        tol: bracket width at which a point is done; max_iter: calls after the bracket's ends.
+        progress: optional callable taking one line of text per iteration.
+
+    Returns a dict with the :class:`Boundary` fields ``critical``, ``holds``, ``fails``,
+    ``margin``, ``slope``, ``status``, ``jump``, ``rollouts`` ((N,) arrays, rollouts counting
+    the margin's evaluations per point) and ``iterations`` (int).
+    """
+    lo, hi, tol = _checked_search(bracket, tol, max_iter)
+
+    def run(x):  # (2, N) -> margins and slopes, (2, N) float each
+        m, s = margin(x)
+        return np.asarray(m, float).reshape(2, n), np.asarray(s, float).reshape(2, n)
+
+    (m_lo, m_hi), (s_lo, s_hi) = run(np.stack([np.full(n, lo), np.full(n, hi)]))
+    rollouts = np.full(n, 2)
+    below, above = m_lo <= 0, m_hi > 0
+    holds, fails, m_h, s_h = np.full(n, lo), np.full(n, hi), m_lo, s_lo
+    last_step = np.full(n, np.inf)
+    active = ~below & ~above & (fails - holds > tol)
+    iterations = 0
+    while active.any() and iterations < max_iter:
+        x, newton, step = _trials(holds, fails, m_h, s_h, tol, last_step)
+        last_step = np.where(active & newton, step, last_step)  # a trisection keeps it
+        x = np.where(active, x, holds)  # points done are re-run at a known value (discarded)
+        m, s = run(x)
+        iterations += 1
+        holds, fails, m_h, s_h = _narrowed(holds, fails, m_h, s_h, x, m, s, active)
+        rollouts = rollouts + 2 * active
+        active = active & (fails - holds > tol)
+        if progress:
+            widest = np.max(np.where(active, fails - holds, 0.0))
+            progress(f"boundary iteration {iterations}: {int(active.sum())} of {n} points "
+                     f"still open, widest open bracket {widest:.4g}")
+    status = np.where(below, "below", np.where(above, "above", np.where(
+        fails - holds > tol, "max_iter", "found")))
+    holds, fails = np.where(above, hi, holds), np.where(below, lo, fails)
+    m_h, s_h = np.where(above, m_hi, m_h), np.where(above, s_hi, s_h)
+    estimate = _newton(holds, m_h, s_h)
+    estimate = np.where(np.isfinite(estimate), np.clip(estimate, holds, fails),
+                        0.5 * (holds + fails))
+    critical = np.where(status == "found", estimate, np.nan)
+    # continuous: the margin falls towards the failure (larger x: s_h < 0) fast enough that
+    # its tangent at holds reaches zero within twice the final bracket; nan slopes are jumps
+    continuous = (s_h < 0) & (m_h <= -2 * s_h * (fails - holds))
+    jump = (status == "found") & ~continuous
+    return dict(critical=critical, holds=holds, fails=fails, margin=m_h, slope=s_h,
+                status=status, jump=jump, rollouts=rollouts, iterations=iterations)
+
+
 def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket, tol=None,
              max_iter: int = 40, engine: str = "reference", progress=None) -> Boundary:
     """Trace the success boundary of ``along`` at every point of the ``across`` grid.
@@ -219,7 +293,8 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
     Each batched call evaluates two values per point: first the bracket's ends, then two
     trials tol/2 apart around the Newton root from the last holding value (one iteration
     closes the bracket when the root is predicted to within tol/4), or the bracket's
-    trisection points when Newton leaves the bracket or its step did not halve.
+    trisection points when that root is not inside the bracket or its step is more than half
+    the last Newton step (:func:`trace_crossings`, module doc).
 
     Args:
         base: the scenario; along: a scalar path (see ``scenarios.scalar_fields``), e.g.
@@ -230,9 +305,8 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
             ``above``, one that fails at lo ``below``.
         tol: bracket width at which a point is done (default (hi - lo) / 1000).
         max_iter: batched iterations after the bracket's ends.
-        engine: ``'reference'`` (default: its forward-mode derivative compiles in about 7 s
-            and runs 0.3 s per 4,800-step rollout pair on 2 cores) or ``'fast'`` (the same
-            numbers; its ``jvp`` compiled in 57 s and ran 8x slower, measured).
+        engine: ``'reference'`` (default: its forward-mode derivative compiles and runs
+            faster than the fast engine's; docs/BOUNDARY.md) or ``'fast'`` (the same numbers).
         progress: optional callable taking one line of text per iteration.
 
     Returns a :class:`Boundary`. Validates the scenario at both bracket ends first (a
@@ -257,46 +331,15 @@ def boundary(base: Scenario, along: str, across: dict | None = None, *, bracket,
         (batched, jnp.full(2 * n, lo, dtype)),
         ("slope", executables.axes_key(in_axes), along, engine))
 
-    def run(x):  # (2, N) -> margins and slopes, (2, N) each
-        m, s = jax.device_get(compiled(batched, jnp.asarray(x.reshape(-1), dtype)))
-        return np.asarray(m, float).reshape(2, n), np.asarray(s, float).reshape(2, n)
+    def run(x):  # (2, N) -> margins and slopes, (2 N,) each
+        return jax.device_get(compiled(batched, jnp.asarray(x.reshape(-1), dtype)))
 
-    (m_lo, m_hi), (s_lo, s_hi) = run(np.stack([np.full(n, lo), np.full(n, hi)]))
-    rollouts = np.full(n, 2)
-    below, above = m_lo <= 0, m_hi > 0
-    holds, fails, m_h, s_h = np.full(n, lo), np.full(n, hi), m_lo, s_lo
-    last_step = np.full(n, np.inf)
-    active = ~below & ~above & (fails - holds > tol)
-    iterations = 0
-    while active.any() and iterations < max_iter:
-        x, step = _trials(holds, fails, m_h, s_h, tol, last_step)
-        last_step = np.where(active, step, last_step)
-        x = np.where(active, x, holds)  # points done are re-run at a known value (discarded)
-        m, s = run(x)
-        iterations += 1
-        holds, fails, m_h, s_h = _narrowed(holds, fails, m_h, s_h, x, m, s, active)
-        rollouts = rollouts + 2 * active
-        active = active & (fails - holds > tol)
-        if progress:
-            widest = np.max(np.where(active, fails - holds, 0.0))
-            progress(f"boundary iteration {iterations}: {int(active.sum())} of {n} points "
-                     f"still open, widest open bracket {widest:.4g}")
-    status = np.where(below, "below", np.where(above, "above", np.where(
-        fails - holds > tol, "max_iter", "found")))
-    holds, fails = np.where(above, hi, holds), np.where(below, lo, fails)
-    m_h, s_h = np.where(above, m_hi, m_h), np.where(above, s_hi, s_h)
-    estimate = _newton(holds, m_h, s_h)
-    estimate = np.where(np.isfinite(estimate), np.clip(estimate, holds, fails),
-                        0.5 * (holds + fails))
-    critical = np.where(status == "found", estimate, np.nan)
-    jump = (status == "found") & (m_h > 2 * np.abs(s_h) * (fails - holds))
+    found = trace_crossings(run, n, (lo, hi), tol, max_iter, progress)
     return Boundary(
         along=along, bracket=(lo, hi), tol=tol,
         axes={k: np.asarray(v, float) for k, v in across.items()},
         conditions={k: np.asarray(v, float) for k, v in conditions.items()},
-        critical=critical, holds=holds, fails=fails, margin=m_h, slope=s_h, status=status,
-        jump=jump, rollouts=rollouts, batched_rollouts=2 * n * (iterations + 1),
-        iterations=iterations,
+        **found, batched_rollouts=2 * n * (found["iterations"] + 1),
         seconds=time.perf_counter() - t0, compile_seconds=compile_seconds, engine=engine,
         scenario=base.to_dict())
 

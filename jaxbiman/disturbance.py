@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from .algebra import maximum, minimum, mtv
 from .fields import choice, param
+from .randomness import stream
 
 __all__ = ["ObjectDisturbance", "ArmDisturbance", "Vibration", "Push", "RandomVibration",
            "RandomPush", "POINTS",
@@ -119,10 +120,6 @@ def _reduced_torque(push, wrench, jacobian: Callable):
     return push.joint_mask * mtv(J, wrench)
 
 
-def _key(seed):
-    return jax.random.key(jnp.asarray(seed).astype(jnp.uint32))
-
-
 def _seed_field():
     return param(unit="", low=0, high=2**31 - 1, factory=lambda: jnp.asarray(0, jnp.int32))
 
@@ -152,12 +149,18 @@ class RandomVibration:
     seed: jax.Array = _seed_field()
     components: int = dataclasses.field(default=32, metadata=dict(static=True))
 
+    def draw(self, dtype=float):
+        """The realisation of this seed: ``(f_k Hz, phi_k / (2 pi))``, each (K,)."""
+        K = self.components
+        jitter, phase = jax.random.uniform(stream(self.seed, "RandomVibration"), (2, K),
+                                           dtype=dtype)
+        return self.f_low + (self.f_high - self.f_low) * (jnp.arange(K) + jitter) / K, phase
+
     def signal(self, t):
         """y(t), N, at time t s (scalar)."""
-        K = self.components
-        jitter, phase = jax.random.uniform(_key(self.seed), (2, K), dtype=jnp.result_type(t))
-        f = self.f_low + (self.f_high - self.f_low) * (jnp.arange(K) + jitter) / K
-        return self.rms * jnp.sqrt(2.0 / K) * jnp.sum(jnp.sin(2 * jnp.pi * (f * t + phase)))
+        f, phase = self.draw(jnp.result_type(t))
+        return (self.rms * jnp.sqrt(2.0 / self.components)
+                * jnp.sum(jnp.sin(2 * jnp.pi * (f * t + phase))))
 
     def forces(self, t, axis):
         """Rectified forces on the (left, right) hands, each (3,) N, at time t s (eq. (25))."""
@@ -194,7 +197,7 @@ class RandomPush:
 
     def draw(self, dtype=float):
         """The realisation ``(A N, t0 s)`` of this seed."""
-        u = jax.random.uniform(_key(self.seed), (2,), dtype=dtype)
+        u = jax.random.uniform(stream(self.seed, "RandomPush"), (2,), dtype=dtype)
         return (self.amplitude_low + (self.amplitude_high - self.amplitude_low) * u[0],
                 self.onset_low + (self.onset_high - self.onset_low) * u[1])
 

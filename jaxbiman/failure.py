@@ -77,6 +77,6 @@ def detect(limits: Limits, radius, alive, state, qd, hands, e_x) -> Verdict:
     margin = jnp.where(finite & jnp.isfinite(margin), margin, -1.0)
     code = jnp.where(unstable, UNSTABLE, DROPPED).astype(jnp.int32)
     # keep the last state within the limits: a blown-up state, even a finite one, would feed
-    # inf/nan into the frozen steps' derivatives and so into every gradient (issue 8)
+    # inf/nan into the frozen steps' derivatives and so into every gradient
     return Verdict(alive & ~unstable, alive & ~(unstable | dropped), alive & (unstable | dropped),
                    code, margin)

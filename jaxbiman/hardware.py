@@ -19,10 +19,13 @@ them (``(n,)`` arrays or ``Vec`` s). Per control period k (t = k dt):
 * :func:`actuate`: the commanded torques of the last ``buffer`` periods are kept (a shift
   register in the state); the torque applied over period k is the one commanded at k - d,
   d = delay / dt periods, linearly interpolated between the two neighbouring periods when d is
-  fractional (so the delay sweeps under ``vmap`` and has a derivative); then a first-order lag
+  fractional (so the delay sweeps under ``vmap`` and has a derivative: at a whole period, 0
+  included, the forward difference); then a first-order lag
   (time constant T, exact discretisation y += (1 - e^{-dt/T}) (u - y)), a rate limit |dy| <=
-  r dt and the saturation |y| <= tau_max (hard clipping, or ``'smooth'``:
-  tau_max tanh(y / tau_max), whose gradient is nowhere zero).
+  r dt and the saturation of what is applied, |tau_applied| <= tau_max (hard clipping, or
+  ``'smooth'``: tau_max tanh(y / tau_max), whose gradient is nowhere zero). The saturation
+  acts on the output only: the lag's memory is the unsaturated y, so a constant command u
+  settles at tau_max tanh(u / tau_max) (or the clipped u) at any lag, rate limit and period.
 
 Before the first period there is no history: the first commanded torque stands for every
 earlier one (the arm was held at rest by it), and the lag starts settled on it. The quantiser's
@@ -41,6 +44,7 @@ import numpy as np
 
 from .algebra import apply, where
 from .fields import choice, param
+from .randomness import stream
 
 __all__ = ["Sensors", "Actuators", "VELOCITY", "SATURATION", "SensorState", "ActuatorState",
            "HardwareState", "init", "noise", "sense", "actuate"]
@@ -114,7 +118,8 @@ class ActuatorState(NamedTuple):
     """One arm's actuator memory."""
 
     history: tuple  # ``buffer`` x (n,) commanded torques, newest first, N m
-    output: object  # (n,) torque applied over the last period, N m
+    unsaturated: object  # (n,) lag and rate-limit output of the last period, before the
+    # saturation, N m (the saturation acts on what is applied, not on this memory)
 
 
 class HardwareState(NamedTuple):
@@ -134,9 +139,10 @@ def init(sensors: Sensors | None, actuators: Actuators | None, q0) -> HardwareSt
 
 def noise(sensors: Sensors, k, shape, dtype):
     """Standard normal draws of period k (an array of ``shape``), a fixed function of
-    (``sensors.seed``, k): the same for both engines and on every call."""
-    key = jax.random.key(jnp.asarray(sensors.seed).astype(jnp.uint32))
-    key = jax.random.fold_in(key, jnp.asarray(k).astype(jnp.uint32))
+    (``sensors.seed``, k): the same for both engines and on every call. The sensors' stream is
+    their own (the seed's key folded with the CRC-32 of ``'Sensors'``), independent of the
+    random disturbances' at the same seed."""
+    key = jax.random.fold_in(stream(sensors.seed, "Sensors"), jnp.asarray(k).astype(jnp.uint32))
     return jax.random.normal(key, shape, dtype)
 
 
@@ -177,6 +183,25 @@ def _saturate(kind: str, y, limit):
     return apply(smooth, y, limit)
 
 
+def _delayed(history, d):
+    """The commanded torque d periods ago (history newest first), linear in d between whole
+    periods and exact at them: (1 - f) u[k - i] + f u[k - i - 1], i = floor(d), f = d - i.
+
+    The floor carries no gradient, so d/dd is u[k - i - 1] - u[k - i] per period: the forward
+    difference at whole periods (0 included), where abs and maximum would take one-sided and
+    split derivatives. A d within rounding of a whole period (0.0006 s / 0.0002 s is
+    2.9999999999999996) counts as it, f then a rounding error below 0; beyond the buffer the
+    oldest torque stands (the forward difference at the longest delay is 0).
+    """
+    tol = 64 * jnp.finfo(jnp.result_type(d, float)).eps * (1 + jnp.abs(d))
+    i = jnp.floor(d + tol)
+    f = d - i
+    last = len(history) - 1
+    return sum(jnp.where(j == i, 1 - f, 0.0) * past
+               + jnp.where(j == jnp.minimum(i + 1, last), f, 0.0) * past
+               for j, past in enumerate(history))
+
+
 def actuate(actuators: Actuators, memory: ActuatorState, tau, dt, first):
     """The torque one arm's actuators apply over a period: ``(memory, tau_applied)``.
 
@@ -184,11 +209,8 @@ def actuate(actuators: Actuators, memory: ActuatorState, tau, dt, first):
     bool, the first period.
     """
     history = where(first, (tau,) * actuators.buffer, (tau,) + memory.history[:-1])
-    lag_steps = actuators.delay / dt
-    # the commanded torque d periods ago, linear in d between whole periods (exact at them)
-    delayed = sum(jnp.maximum(0.0, 1 - jnp.abs(lag_steps - j)) * past
-                  for j, past in enumerate(history))
-    previous = where(first, delayed, memory.output)
+    delayed = _delayed(history, actuators.delay / dt)
+    previous = where(first, delayed, memory.unsaturated)
     T = actuators.lag
     alpha = apply(lambda T: jnp.where(T > 0, -jnp.expm1(-dt / jnp.where(T > 0, T, 1.0)), 1.0),
                   T)
@@ -198,5 +220,7 @@ def actuate(actuators: Actuators, memory: ActuatorState, tau, dt, first):
     limited = _clip(step, -most, most)
     y = apply(lambda a, s, lim, p: jnp.where(lim == s, a, p + lim), lagged, step, limited,
               previous)  # exactly ``lagged`` within the rate limit
+    # the saturation is a static map on the output: a constant command u settles at
+    # tau_max tanh(u / tau_max) (or the clipped u), whatever the lag, rate limit and period
     out = _saturate(actuators.saturation, y, actuators.torque_limit)
-    return ActuatorState(history, out), out
+    return ActuatorState(history, y), out

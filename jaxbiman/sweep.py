@@ -347,6 +347,10 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
     """
     if not axes:
         raise ValueError("run_sweep: axes is empty; give at least one {dotted path: values}")
+    for path, values in axes.items():
+        if (len(values) if isinstance(values, (dict, list, tuple)) else np.size(values)) == 0:
+            raise ValueError(f"run_sweep: axis {path!r} has no values; an axis needs at least "
+                             f"one value")
     categorical = {k: _categories(k, v) for k, v in axes.items() if _is_categorical(v)}
     if product:
         _refuse_repeats(axes, categorical)

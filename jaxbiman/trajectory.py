@@ -27,6 +27,7 @@ __all__ = [
     "Redundancy",
     "check_joints",
     "redundant_solvers",
+    "jacobian_rate",
     "JointReference",
     "PROFILES",
     "minimum_jerk",
@@ -64,15 +65,19 @@ class Redundancy:
     """How an arm with more joints than the task's 6 resolves eqs. (11)-(12); idle for n = 6.
 
     The rates are the gradient-projection solution (Liegeois 1977; Nakamura, *Advanced
-    Robotics: Redundancy and Optimization*, 1991) with a damped pseudo-inverse::
+    Robotics: Redundancy and Optimization*, 1991) with a damped pseudo-inverse for the task::
 
-        J# = J^T (J J^T + damping^2 I)^-1,   N = I - J# J,
-        qd* = J# Xd* + N gain (q0 - q*),     qdd* = J# (Xdd* - Jdot qd*) - N gain qd*,
+        J# = J^T (J J^T + damping^2 I)^-1,   N = I - J^T (J J^T)^-1 J,
+        qd* = J# Xd* + N gain (q0 - q*),     qdd* = d/dt qd*  (q* moving at qd*),
 
     so the hand follows the path while the self-motion pulls the joints back towards the start
-    posture q0 (the minimum of gain |q - q0|^2 / 2), and ``N`` keeps that pull out of the hand's
-    motion. ``damping = 0`` is the Moore-Penrose pseudo-inverse. For n = 6 both engines use the
-    paper's J^-1 (N = 0), unchanged.
+    posture q0 (the minimum of gain |q - q0|^2 / 2). ``N`` is the orthogonal projector onto the
+    null space of J (J N = 0 at any damping; it needs J of rank 6), so that pull never moves the
+    hand. The damping acts on the task term only: J J# Xd* falls short of Xd*, and the step's
+    Newton correction puts fkine(q*) back on the path, so with damping > 0 q* moves faster than
+    qd*. ``damping = 0`` is the Moore-Penrose pseudo-inverse. qdd* is the exact time derivative
+    of qd*, the rates of J# and N included (:func:`redundant_solvers`). For n = 6 both engines
+    use the paper's J^-1 (N = 0), unchanged.
 
     Attributes:
         gain: () posture gain, 1/s.
@@ -90,21 +95,76 @@ def check_joints(n: int) -> None:
                          f"joints to follow a 6-D hand pose, got n = {n}")
 
 
-def redundant_solvers(J, gram_factor, redundancy: Redundancy, mtv_, mv_):
-    """``(solve, project)`` of :class:`Redundancy` for an arm with n > 6, in either engine's
-    algebra: ``solve(x) = J# x`` (6,) -> (n,) and ``project(v) = N gain v`` (n,) -> (n,).
+def jacobian_rate(J, qd):
+    """Jdot (6, n), as nested lists of rows, of a revolute chain's geometric Jacobian J (6, n)
+    (rows [v; omega], columns (z_i x (p - o_i), z_i)) at joint rates qd (n,) rad/s, from J
+    alone, in either engine's algebra. Column i::
+
+        Jdot_i = (W_i x Jv_i + z_i x V_i,  W_i x z_i),
+        W_i = sum_{j <= i} qd_j z_j,   V_i = sum_{j > i} qd_j Jv_j,
+
+    W_i the angular velocity of link i and V_i the hand velocity the later joints give."""
+    n = len(qd)
+    lin = [tuple(J[r][i] for r in range(3)) for i in range(n)]
+    axis = [tuple(J[r][i] for r in range(3, 6)) for i in range(n)]
+    cross = lambda a, b: (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                          a[0] * b[1] - a[1] * b[0])
+    add = lambda a, b: tuple(x + y for x, y in zip(a, b, strict=True))
+    scale = lambda s, a: tuple(s * x for x in a)
+    later = [None] * n
+    later[-1] = (0.0 * qd[0],) * 3
+    for i in reversed(range(n - 1)):
+        later[i] = add(later[i + 1], scale(qd[i + 1], lin[i + 1]))
+    cols, w = [], (0.0 * qd[0],) * 3
+    for i in range(n):
+        w = add(w, scale(qd[i], axis[i]))
+        cols.append(add(cross(w, lin[i]), cross(axis[i], later[i])) + cross(w, axis[i]))
+    return [[cols[i][r] for i in range(n)] for r in range(6)]
+
+
+def redundant_solvers(J, gram_factor, redundancy: Redundancy, mtv_, mv_, matrix):
+    """``(solve, rates)`` of :class:`Redundancy` for an arm with n > 6, in either engine's
+    algebra: ``solve(x) = J# x`` (6,) -> (n,), and ``rates(xd, xdd, e)`` -> ``(qd*, qdd*)``
+    (n,) for the task rates xd, xdd (6,) and the posture gap e = q0 - q* (n,) rad.
+
+    With y = (J J^T + lambda^2 I)^-1 xd, w = (J J^T)^-1 J e, J+ = J^T (J J^T)^-1,
+    u = qd* + Jdot^T w and Jdot that of :func:`jacobian_rate` at qd*::
+
+        qd*  = J^T y + gain (e - J^T w)                                          eq. (11)
+        qdd* = Jdot^T y + J# (xdd - Jdot J^T y - J Jdot^T y)                     eq. (12)
+               - gain u + J+ (gain J u - Jdot (qd* - J^T y))
+
+    the time derivatives of J# xd = J^T y and of N gain e, with q* moving at qd*.
 
     Args:
         J: (6, n) Jacobian at q* (a Vec of rows or a (6, n) array).
         gram_factor: ``A -> (b -> A^-1 b)`` for the (6, 6) SPD ``A`` given as nested lists:
             factorises A once, and the returned solver is used for every solve of the step.
         mtv_, mv_: J^T x and J x in the engine's algebra.
+        matrix: nested lists of rows -> the engine's matrix (for Jdot).
     """
+    gram0 = [[dot(J[r], J[c]) for c in range(6)] for r in range(6)]
     lam2 = redundancy.damping**2
-    gram = [[dot(J[r], J[c]) + (lam2 if r == c else 0.0) for c in range(6)] for r in range(6)]
-    gram_inv = gram_factor(gram)  # one Cholesky factorisation per step
-    solve = lambda x: mtv_(J, gram_inv(x))  # J^T (J J^T + lambda^2 I)^-1 x
-    return solve, lambda v: (lambda z: z - solve(mv_(J, z)))(redundancy.gain * v)  # N gain v
+    task_inv = gram_factor([[g + lam2 if r == c else g for c, g in enumerate(row)]
+                            for r, row in enumerate(gram0)])  # (J J^T + lambda^2 I)^-1
+    null_inv = gram_factor(gram0)  # (J J^T)^-1, for the exact projector N
+    solve = lambda x: mtv_(J, task_inv(x))  # J# x
+    k = redundancy.gain
+
+    def rates(xd, xdd, e):
+        y = task_inv(xd)
+        task = mtv_(J, y)
+        w = null_inv(mv_(J, e))
+        null = k * (e - mtv_(J, w))  # N gain e
+        qd = task + null
+        Jdot = matrix(jacobian_rate(J, qd))
+        u = qd + mtv_(Jdot, w)
+        Jdot_y = mtv_(Jdot, y)
+        task_rate = Jdot_y + solve(xdd - mv_(Jdot, task) - mv_(J, Jdot_y))
+        null_rate = mtv_(J, null_inv(k * mv_(J, u) - mv_(Jdot, null))) - k * u
+        return qd, task_rate + null_rate
+
+    return solve, rates
 
 
 def minimum_jerk(s):
@@ -176,8 +236,8 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     and each step removes the integration drift with one Newton step on the pose error (closed-loop
     inverse kinematics), so fkine(q*) follows X* to round-off. qdd* = J^-1 (Xddot* - Jdot qd*).
     Built from the reference alone (J at q*, PAPER_NOTES 9): one kinematic pass and one Cholesky
-    factorisation per step. For n > 6, J^-1 is :class:`Redundancy`'s J# plus its null-space
-    posture term.
+    factorisation per step (two for n > 6). For n > 6, J^-1 is :class:`Redundancy`'s J# plus its
+    null-space posture term, and qdd* their exact time derivative.
     """
     dtype = q_pred.dtype
     p0, R0 = start
@@ -199,9 +259,10 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
             factor = cholesky(jnp.stack([jnp.stack(r) for r in A]))
             return lambda b: cho_solve(factor, b)
 
-        solve, project = redundant_solvers(J, gram_factor, Redundancy() if redundancy is None
-                                           else redundancy, mtv, lambda A, x: A @ x)
-        null = (project, q_pred if posture is None else posture)
+        solve, rates = redundant_solvers(J, gram_factor, Redundancy() if redundancy is None
+                                         else redundancy, mtv, lambda A, x: A @ x,
+                                         lambda rows: jnp.stack([jnp.stack(r) for r in rows]))
+        null = (rates, q_pred if posture is None else posture)
     return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),
                           pose_err, jnp.concatenate([Rb.T @ v, zeros]),
                           jnp.concatenate([Rb.T @ a, zeros]), dt, null)
@@ -210,18 +271,17 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
 def resolved_rates(q_pred, solve, jdot_times, pose_err, xd, xdd, dt, null=None):
     """The joint reference step of eqs. (11)-(12) given the engine's J^-1 (``solve``, (6,) ->
     (n,)) and Jdot w (``jdot_times``, (n,) -> (6,)) at q_pred; pose_err, xd, xdd (6,).
-    ``null``: for a redundant arm, ``(project, q0)`` with ``project`` of
-    :func:`redundant_solvers`.
+    ``null``: for a redundant arm, ``(rates, q0)`` with ``rates`` of :func:`redundant_solvers`
+    (which then give qd* and qdd*, the self-motion towards q0 included).
 
     Returns ``(q_pred_next, JointReference(q, qd, qdd))``; both engines run it."""
     q = q_pred + solve(pose_err)  # Newton correction of the drift
-    qd = solve(xd)  # eq. (11)
-    if null is not None:
-        project, posture = null
-        qd = qd + project(posture - q)  # self-motion towards the posture
-    qdd = solve(xdd - jdot_times(qd))  # eq. (12)
-    if null is not None:
-        qdd = qdd - project(qd)
+    if null is None:
+        qd = solve(xd)  # eq. (11)
+        qdd = solve(xdd - jdot_times(qd))  # eq. (12)
+    else:
+        rates, posture = null
+        qd, qdd = rates(xd, xdd, posture - q)  # eqs. (11)-(12) with the self-motion
     return q + dt * qd + 0.5 * dt**2 * qdd, JointReference(q, qd, qdd)
 
 

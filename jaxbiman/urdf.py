@@ -5,8 +5,13 @@ subset a serial arm needs (links with ``<inertial>``, joints with ``<origin>``, 
 ``<limit>``) does not justify a dependency (urdfpy and yourdfpy pull in trimesh and networkx to
 load meshes this module never reads).
 
-Rules (each a ``ValueError`` naming the joint or link when broken):
+Rules (each a ``ValueError`` naming the file, and the joint or link, when broken):
 
+* the file is well-formed XML (the parser's line and column are given);
+* every number is finite (origins, axes, inertias, limits; leave a limit out for none), a
+  link's mass is in [0, inf) kg and its inertia symmetric positive semi-definite; principal
+  moments that break the triangle inequality A + B >= C, which no rigid body has, are
+  warned of (a ``UserWarning`` naming the link);
 * joints on the path from ``root`` to ``tip`` must be ``revolute``, ``continuous`` or ``fixed``
   and must not ``mimic`` another joint; prismatic, floating and planar joints on the path are
   refused;
@@ -24,6 +29,7 @@ The arm's base frame is the root link's frame, and its end-effector frame the ti
 from __future__ import annotations
 
 import os
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import NamedTuple
@@ -63,13 +69,16 @@ class UrdfChain(NamedTuple):
     links: tuple  # names of the link each moving joint turns (its child), base to tip
 
 
-def _floats(text, n, what):
+def _floats(text, n, what, finite=True):
+    """n numbers of an attribute; ``what`` names it (file, element, attribute)."""
     try:
         vals = [float(x) for x in (text or "").split()]
     except ValueError:
-        raise ValueError(f"URDF {what}: expected {n} numbers, got {text!r}") from None
+        raise ValueError(f"{what}: expected {n} numbers, got {text!r}") from None
     if len(vals) != n:
-        raise ValueError(f"URDF {what}: expected {n} numbers, got {text!r}")
+        raise ValueError(f"{what}: expected {n} numbers, got {text!r}")
+    if finite and not np.all(np.isfinite(vals)):
+        raise ValueError(f"{what}: must be finite numbers, got {text!r}")
     return np.array(vals)
 
 
@@ -101,14 +110,36 @@ def _z_to(axis):
     return np.eye(3) + K + K @ K * ((1 - c) / (v @ v))
 
 
-def _parse(source) -> tuple[dict, dict]:
-    if isinstance(source, os.PathLike) or (isinstance(source, str)
-                                           and not source.lstrip().startswith("<")):
-        root = ET.parse(source).getroot()
-    else:
-        root = ET.fromstring(source)
+def _check_inertial(src, name, mass, inertia):
+    """Refuse a mass outside [0, inf) or an inertia that is not symmetric positive
+    semi-definite; warn of principal moments that break A + B >= C (every rigid body has
+    them: each moment is the integral of a sum of two squared distances, and
+    A + B - C = 2 integral of dm times the squared distance along C's axis)."""
+    if not (np.isfinite(mass) and mass >= 0):
+        raise ValueError(f"{src}, link {name!r}: mass = {mass:g} kg is out of range [0, inf)")
+    eig = np.linalg.eigvalsh(inertia)
+    if not np.allclose(inertia, inertia.T, atol=1e-12) or eig.min() < -1e-12:
+        raise ValueError(f"{src}, link {name!r}: inertia must be symmetric positive "
+                         f"semi-definite (eigenvalues >= 0 kg m^2), got eigenvalues "
+                         f"{eig.tolist()}")
+    gap = eig[2] - eig[0] - eig[1]  # eigvalsh sorts: the smallest two against the largest
+    if gap > 1e-6 * eig.sum():  # beyond the rounding of a printed tensor
+        warnings.warn(f"{src}, link {name!r}: principal moments {eig.tolist()} kg m^2 break "
+                      f"the triangle inequality A + B >= C by {gap:.3g} kg m^2, which no "
+                      f"rigid body can have; check its <inertia>", stacklevel=4)
+
+
+def _parse(source) -> tuple[dict, dict, str]:
+    """(links, joints, src): the file's elements and ``src``, how messages name the file."""
+    is_file = isinstance(source, os.PathLike) or (isinstance(source, str)
+                                                  and not source.lstrip().startswith("<"))
+    src = f"URDF file {os.fspath(source)}" if is_file else "URDF text"
+    try:
+        root = ET.parse(source).getroot() if is_file else ET.fromstring(source)
+    except ET.ParseError as e:
+        raise ValueError(f"{src}: not well-formed XML ({e})") from None
     if root.tag != "robot":
-        raise ValueError(f"URDF: the root element must be <robot>, got <{root.tag}>")
+        raise ValueError(f"{src}: the root element must be <robot>, got <{root.tag}>")
     links = {}
     for link in root.findall("link"):
         name = link.get("name")
@@ -118,13 +149,14 @@ def _parse(source) -> tuple[dict, dict]:
             continue
         mass_el, el = inertial.find("mass"), inertial.find("inertia")
         if mass_el is None or el is None:
-            raise ValueError(f"URDF link {name!r}: <inertial> needs <mass> and <inertia>")
-        mass = _floats(mass_el.get("value"), 1, f"link {name!r} mass")[0]
-        T = _pose(inertial.find("origin"), f"link {name!r} inertial")
-        I = {k: _floats(el.get(k, "0"), 1, f"link {name!r} inertia {k}")[0]
+            raise ValueError(f"{src}, link {name!r}: <inertial> needs <mass> and <inertia>")
+        mass = _floats(mass_el.get("value"), 1, f"{src}, link {name!r} mass", finite=False)[0]
+        T = _pose(inertial.find("origin"), f"{src}, link {name!r} inertial")
+        I = {k: _floats(el.get(k, "0"), 1, f"{src}, link {name!r} inertia {k}")[0]
              for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
         inertia = np.array([[I["ixx"], I["ixy"], I["ixz"]], [I["ixy"], I["iyy"], I["iyz"]],
                             [I["ixz"], I["iyz"], I["izz"]]])
+        _check_inertial(src, name, mass, inertia)
         R = T[:3, :3]
         links[name] = _Inertial(mass, T[:3, 3], R @ inertia @ R.T)  # into the link's axes
     joints = {}
@@ -132,32 +164,32 @@ def _parse(source) -> tuple[dict, dict]:
         name = joint.get("name")
         kind = joint.get("type")
         axis_el = joint.find("axis")
-        axis = _floats(axis_el.get("xyz"), 3, f"joint {name!r} axis") if axis_el is not None \
-            else np.array([1.0, 0.0, 0.0])
+        axis = (np.array([1.0, 0.0, 0.0]) if axis_el is None
+                else _floats(axis_el.get("xyz"), 3, f"{src}, joint {name!r} axis"))
         if kind in ("revolute", "continuous", "prismatic"):
             norm = np.linalg.norm(axis)
             if norm == 0:
-                raise ValueError(f"URDF joint {name!r}: axis must be non-zero, got {axis}")
+                raise ValueError(f"{src}, joint {name!r}: axis must be non-zero, got {axis}")
             axis = axis / norm
         lim = joint.find("limit")
         inf = np.inf
         given = {} if lim is None else {
-            k: _floats(lim.get(k), 1, f"joint {name!r} limit {k}")[0]
+            k: _floats(lim.get(k), 1, f"{src}, joint {name!r} limit {k}")[0]
             for k in ("lower", "upper", "velocity", "effort") if lim.get(k) is not None}
         lower, upper = ((-inf, inf) if kind == "continuous"
                         else (given.get("lower", -inf), given.get("upper", inf)))
         limit = (lower, upper, given.get("velocity") or inf, given.get("effort") or inf)
         if joint.find("parent") is None or joint.find("child") is None:
-            raise ValueError(f"URDF joint {name!r}: needs <parent> and <child>")
+            raise ValueError(f"{src}, joint {name!r}: needs <parent> and <child>")
         joints[name] = _Joint(name, kind, joint.find("parent").get("link"),
                               joint.find("child").get("link"),
-                              _pose(joint.find("origin"), f"joint {name!r}"), axis, limit,
-                              joint.find("mimic") is not None)
+                              _pose(joint.find("origin"), f"{src}, joint {name!r}"), axis,
+                              limit, joint.find("mimic") is not None)
     for j in joints.values():
         for end in (j.parent, j.child):
             if end not in links:
-                raise ValueError(f"URDF joint {j.name!r} names an unknown link {end!r}")
-    return links, joints
+                raise ValueError(f"{src}, joint {j.name!r} names an unknown link {end!r}")
+    return links, joints, src
 
 
 def _combine(parts):
@@ -187,48 +219,49 @@ def urdf_chain(source, root: str | None = None, tip: str | None = None, *,
         :class:`UrdfChain` with the :class:`~jaxbiman.robot.Arm` and the joint and link names.
 
     Raises:
-        ValueError: naming the joint or link that breaks a rule of this module's docstring.
+        ValueError: naming the file and the joint or link that breaks a rule of this
+            module's docstring.
     """
-    links, joints = _parse(source)
+    links, joints, src = _parse(source)
     by_child = {}
     for j in joints.values():
         if j.child in by_child:
-            raise ValueError(f"URDF link {j.child!r} has two parent joints "
+            raise ValueError(f"{src}, link {j.child!r} has two parent joints "
                              f"({by_child[j.child].name!r}, {j.name!r}): not a tree")
         by_child[j.child] = j
     children = {name: [j for j in joints.values() if j.parent == name] for name in links}
     if root is None:
         roots = [name for name in links if name not in by_child]
         if len(roots) != 1:
-            raise ValueError(f"URDF: give root=, the links without a parent are {roots}")
+            raise ValueError(f"{src}: give root=, the links without a parent are {roots}")
         root = roots[0]
     if tip is None:
         leaves = [name for name in links if not children[name]]
         if len(leaves) != 1:
-            raise ValueError(f"URDF: give tip=, the links without children are {leaves}")
+            raise ValueError(f"{src}: give tip=, the links without children are {leaves}")
         tip = leaves[0]
     for name, what in ((root, "root"), (tip, "tip")):
         if name not in links:
-            raise ValueError(f"URDF: {what} link {name!r} is not in the file; links: "
+            raise ValueError(f"{src}: {what} link {name!r} is not in the file; links: "
                              f"{sorted(links)}")
     path, link = [], tip
     while link != root:
         if link not in by_child:
-            raise ValueError(f"URDF: tip link {tip!r} does not descend from root link {root!r}")
+            raise ValueError(f"{src}: tip link {tip!r} does not descend from root link {root!r}")
         path.append(by_child[link])
         link = by_child[link].parent
     path.reverse()
     for j in path:
         if j.type not in ("revolute", "continuous", "fixed"):
-            raise ValueError(f"URDF joint {j.name!r} on the chain from {root!r} to {tip!r} is "
+            raise ValueError(f"{src}, joint {j.name!r} on the chain from {root!r} to {tip!r} is "
                              f"{j.type}: only revolute, continuous and fixed joints are "
                              f"supported")
         if j.mimic:
-            raise ValueError(f"URDF joint {j.name!r} on the chain mimics another joint: not "
+            raise ValueError(f"{src}, joint {j.name!r} on the chain mimics another joint: not "
                              f"supported")
     moving = [j for j in path if j.type != "fixed"]
     if not moving:
-        raise ValueError(f"URDF: the chain from {root!r} to {tip!r} has no moving joint")
+        raise ValueError(f"{src}: the chain from {root!r} to {tip!r} has no moving joint")
     moving_names = {j.name for j in moving}
 
     # Each body: the links rigid with a moving joint's child (or the root), in that link's frame.

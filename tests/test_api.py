@@ -1,4 +1,4 @@
-"""The package's layers talk through public doors (issue 12): no module imports a private
+"""The package's layers talk through public doors: no module imports a private
 module or a ``_name`` of another module, nor reaches ``module._name`` of one it imported."""
 
 import ast

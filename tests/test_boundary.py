@@ -114,9 +114,6 @@ def test_table_and_json_round_trip(traced, tmp_path):
     assert data["along"] == ALONG and data["status"] == ["found", "found"]
 
 
-# slow: the boundary's gain sensitivity, the derivative margin tuning follows, is checked
-# against finite differences above
-@pytest.mark.slow
 def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
     from jaxbiman.margin_tuning import tune_margin
 
@@ -143,3 +140,95 @@ def test_cli_writes_the_table_json_and_figure(tmp_path, capsys):
     assert "found" in text and '"found": 2' in text
     for name in ("boundary.txt", "boundary.json", "boundary.png", "scenario.json"):
         assert (out / name).stat().st_size > 0, name
+
+
+# The root search itself, on plain margin functions of one parameter x (no rollout): each takes
+# x (2, N) and returns the margin and its slope d margin / d x, both (2, N). The bracket's low
+# end holds, so the failure lies towards larger x.
+
+def _cliff(c, m0=1.0, slope=-0.1):
+    """A jump: the margin falls gently (m0 at x = 0, slope per unit x) and drops to the
+    failing side's overshoot, -1e-4, at x = c (a run that goes unstable within one step)."""
+    c = np.asarray(c, float)
+    return lambda x: (np.where(x < c, m0 + slope * x, -1e-4),
+                      np.where(x < c, slope, 0.0) + 0 * x)
+
+
+def _recorded(margin):
+    """``margin`` that keeps every x it is called with."""
+    calls = []
+
+    def run(x):
+        calls.append(np.array(x, float))
+        return margin(x)
+    return run, calls
+
+
+def test_a_continuous_crossing_is_found_and_not_a_jump():
+    c = np.array([0.1234, 0.5, 0.8765])
+    r = bd.trace_crossings(lambda x: (c - x, -1.0 + 0 * x), 3, (0.0, 1.0), 1e-3)
+    assert list(r["status"]) == ["found"] * 3 and not r["jump"].any()
+    np.testing.assert_allclose(r["critical"], c, atol=1e-12)
+    assert r["iterations"] == 1  # a linear margin: Newton closes the bracket at once
+
+
+def test_a_crossing_whose_margin_rises_at_the_holding_point_is_a_jump():
+    """The margin is small but rising wherever the trace looks (a sawtooth of period 1e-4
+    between 1e-6 and 1e-3), then drops to failing at c: its Newton root from the holding point
+    lies behind it (towards the holding side), so the crossing is no continuous one, however
+    small the margin is against |slope| x the final bracket."""
+    c = 0.4567
+    margin = lambda x: (np.where(x < c, 1e-6 + 10.0 * np.mod(x, 1e-4), -1e-4),
+                        np.where(x < c, 10.0, 0.0))
+    r = bd.trace_crossings(margin, 1, (0.0, 1.0), 1e-3)
+    assert list(r["status"]) == ["found"] and r["holds"][0] < c <= r["fails"][0]
+    width = r["fails"] - r["holds"]
+    assert r["slope"][0] > 0 and r["margin"][0] <= 2 * abs(r["slope"][0]) * width[0]
+    assert r["jump"][0], ("reported continuous", r["margin"], r["slope"], width)
+    falling = bd.trace_crossings(_cliff([c]), 1, (0.0, 1.0), 1e-3)  # a falling margin's jump
+    assert list(falling["status"]) == ["found"] and falling["jump"][0]
+
+
+def test_a_jump_crossing_closes_by_trisection_in_log3_iterations():
+    """At a jump Newton from the holding end predicts a root far past the bracket (m / |s| =
+    10 against a bracket of 1), so every iteration trisects: ceil(log3(1 / tol)) = 7."""
+    c = np.array([0.1234, 0.3721, 0.5, 0.777])
+    r = bd.trace_crossings(_cliff(c), c.size, (0.0, 1.0), 1e-3)
+    assert list(r["status"]) == ["found"] * c.size and r["jump"].all()
+    assert np.all((r["holds"] < c) & (c <= r["fails"]) & (r["fails"] - r["holds"] <= 1e-3))
+    assert r["iterations"] <= 7, r["iterations"]
+    assert np.all(r["rollouts"] <= 2 + 2 * 7), r["rollouts"]
+
+
+def test_a_newton_root_past_the_bracket_trisects_and_reruns_no_known_value():
+    run, calls = _recorded(_cliff([0.3721]))
+    r = bd.trace_crossings(run, 1, (0.0, 1.0), 1e-3)
+    assert list(r["status"]) == ["found"]
+    np.testing.assert_allclose(calls[1].ravel(), [1 / 3, 2 / 3])  # Newton's root is x = 10
+    seen = set()
+    for x in calls:
+        assert not seen & set(x.ravel()), (x.ravel(), sorted(seen))
+        seen |= set(x.ravel())
+
+
+def test_a_newton_step_that_did_not_halve_since_the_last_newton_step_trisects():
+    """A creeping Newton: on margin (c - x)^3 each Newton step from the holding end is a third
+    of the distance left, shrinking by 2/3 per step. Every Newton step after the first must be
+    at most half the one before it, trisections between them included."""
+    tol, c = 1e-3, 0.3721
+    run, calls = _recorded(lambda x: ((c - x) ** 3, -3 * (c - x) ** 2))
+    r = bd.trace_crossings(run, 1, (0.0, 1.0), tol)
+    assert list(r["status"]) == ["found"] and not r["jump"][0]
+    holds, fails, steps = 0.0, 1.0, []
+    for x in calls[1:]:
+        x1, x2 = x.ravel()
+        width = fails - holds
+        if not np.allclose([x1, x2], [holds + width / 3, holds + 2 * width / 3]):
+            assert x2 - x1 == pytest.approx(tol / 2)  # a Newton pair
+            steps.append(x2 - holds)
+        held = [v for v in (x1, x2) if v < c]
+        fails = min([fails] + [v for v in (x1, x2) if v >= c])
+        holds = max([holds] + held)
+    assert len(steps) >= 2
+    assert all(b <= 0.5 * a for a, b in zip(steps[:-1], steps[1:], strict=True)), steps
+    assert r["iterations"] <= 9, r["iterations"]

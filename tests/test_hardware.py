@@ -54,6 +54,39 @@ def test_fractional_delay_interpolates(base, roll):
                                atol=1e-12)
 
 
+def test_delay_gradient_is_the_forward_difference():
+    """d(tau_applied)/d(delay) by jax.grad equals the one-sided (forward) finite difference
+    at whole periods, 0 included, and the slope between them: 0 for a constant command, -b/dt
+    on a ramp of b per period, 0 at the ramp's start (before it the command was constant)."""
+    w = jnp.array([0.3, -1.2, 0.7, 2.0, -0.4, 1.1])  # a direction: grad of w . tau_applied
+    for dt in (1e-3, 2e-4):
+        c, b = jnp.linspace(-4.0, 6.0, 6), jnp.linspace(0.5, -2.0, 6)
+        commands = {"constant": [c] * 9, "ramp": [c] * 3 + [c + b * k for k in range(1, 7)]}
+        for name, taus in commands.items():
+            act = jb.Actuators()
+            memory = hardware.init(None, act, c).actuators
+            memory, _ = hardware.actuate(act, memory, taus[0], dt, True)
+            for tau in taus[1:-1]:
+                memory, _ = hardware.actuate(act, memory, tau, dt, False)
+
+            def applied(delay, memory=memory, tau=taus[-1], dt=dt):
+                return w @ hardware.actuate(jb.Actuators(delay=delay), memory, tau, dt,
+                                            False)[1]
+
+            # whole periods as a user writes them (0.0006 / 0.0002 is 2.9999999999999996)
+            for periods in (0, 2, 3, 6, 8, 2.4, 5.7):
+                delay = float(f"{periods * dt:.6g}")
+                h = 1e-4 * dt
+                forward = (applied(delay + h) - applied(delay)) / h
+                grad = jax.grad(applied)(jnp.asarray(delay))
+                np.testing.assert_allclose(grad, forward, rtol=1e-6, atol=1e-6 / dt,
+                                           err_msg=f"{name}, dt {dt}, delay {delay}")
+                if name == "constant" or periods >= 6:
+                    assert abs(float(grad)) < 1e-6 / dt, (name, dt, delay)
+                else:
+                    np.testing.assert_allclose(grad, -(w @ b) / dt, rtol=1e-6)
+
+
 def test_saturation_and_rate_limit_hold(base, roll):
     limit = np.array([30.0, 30.0, 10.0, 2.0, 2.0, 2.0])
     hard = roll(base.replace(actuators__torque_limit=limit))
@@ -81,6 +114,38 @@ def test_lag_is_the_exact_first_order_response():
     k = np.arange(1, 21)[:, None]
     np.testing.assert_allclose(np.stack(out), np.asarray(u) * (1 - np.exp(-k * DT / 0.01)),
                                rtol=1e-12)
+
+
+def _settle(act, u, dt, seconds):
+    """The torque applied after ``seconds`` of the command ``u`` (n,), from rest (0 in the
+    first period)."""
+    memory = hardware.init(None, act, jnp.zeros_like(u)).actuators
+    memory, _ = hardware.actuate(act, memory, jnp.zeros_like(u), dt, True)
+
+    def period(memory, _):
+        memory, y = hardware.actuate(act, memory, u, dt, False)
+        return memory, y
+
+    return jax.lax.scan(period, memory, None, length=int(round(seconds / dt)))[1][-1]
+
+
+@pytest.mark.parametrize("saturation", ["smooth", "hard"])
+def test_a_constant_command_settles_at_the_saturated_command(saturation):
+    """Saturation acts on the actuator's output only, not inside the lag's memory: under lag
+    and rate limit, at any period, a constant command u settles at tau_max tanh(u / tau_max)
+    (smooth) or clip(u, -tau_max, tau_max) (hard)."""
+    u = jnp.array([2.0, -3.0, 0.4, 1.5, -0.2, 7.0])
+    limit = jnp.array([1.0, 1.0, 0.5, 2.0, 0.3, jnp.inf])  # N m
+    expected = (np.where(np.isfinite(limit), limit * np.tanh(u / limit), u)
+                if saturation == "smooth" else np.clip(u, -limit, limit))
+    for lag, rate in ((0.0, np.inf), (0.05, np.inf), (0.005, np.inf), (0.0, 40.0),
+                      (0.02, 40.0)):
+        for dt in (2e-3, 1e-3, 2e-4):
+            act = jb.Actuators(lag=jnp.full(6, lag), rate_limit=jnp.full(6, rate),
+                               torque_limit=limit, saturation=saturation, delay=2.5 * dt)
+            applied = jax.jit(_settle, static_argnums=(2, 3))(act, u, dt, 1.5)
+            np.testing.assert_allclose(applied, expected, rtol=1e-7, atol=1e-9,
+                                       err_msg=f"lag {lag} s, rate {rate} N m/s, dt {dt} s")
 
 
 def test_quantised_q_is_on_the_grid_and_noise_matches_its_fields():
@@ -171,6 +236,30 @@ def test_random_push_draws_within_its_ranges():
     np.testing.assert_allclose(push.wrench(t)[:3], amplitude * np.ones(3), rtol=1e-9)
 
 
+def test_random_models_draw_independent_streams():
+    """RandomPush, RandomVibration and the sensor noise at one seed draw from streams of their
+    own: over 200 seeds each model's draws are uncorrelated (|r| < 4 / sqrt(200)) with the
+    others' (the push's two, the vibration's first frequencies and phases, the sensor noise of
+    the first periods)."""
+    import itertools
+
+    seeds = jnp.arange(200)
+    freq, phase = jax.vmap(lambda s: jb.RandomVibration(seed=s).draw())(seeds)
+    noise = jax.vmap(lambda s: jnp.stack([hardware.noise(
+        jb.Sensors(seed=s), jnp.asarray(k), (2, 2, 6), jnp.float64)[0, 0, :2]
+        for k in range(3)]).ravel())(seeds)
+    draws = {"push": np.asarray(jax.vmap(lambda s: jnp.stack(jb.RandomPush(seed=s).draw()))(
+                 seeds)),
+             "vibration": np.concatenate([np.asarray(freq)[:, :4], np.asarray(phase)[:, :4]], 1),
+             "sensor noise": np.asarray(noise)}
+    bound = 4 / np.sqrt(len(seeds))
+    for (a, x), (b, y) in itertools.combinations(draws.items(), 2):
+        r = np.corrcoef(x.T, y.T)[: x.shape[1], x.shape[1]:]
+        i, j = np.unravel_index(np.abs(r).argmax(), r.shape)
+        assert np.abs(r).max() < bound, f"{a} draw {i} and {b} draw {j}: r = {r[i, j]:.3f}"
+    assert all(x.std(0).min() > 0.1 for x in draws.values())  # they do vary
+
+
 def test_seed_sweep_statistics(base):
     """A seed axis of a sweep is a Monte-Carlo dimension: success probability, mean, std and
     quantiles over it equal numpy on the grid."""
@@ -194,9 +283,6 @@ def test_seed_sweep_statistics(base):
         jb.run_sweep(sc, {"sensors.seed": [0.5, 1.0]})
 
 
-# slow: gradients through rollouts match finite differences in test_simulation and test_tuning;
-# this adds the hardware models' leaves
-@pytest.mark.slow
 def test_gradients_match_finite_differences(base):
     """d(RMS position error)/d(delay, lag, q noise, smooth torque limit): autodiff through the
     reference rollout against central differences (the noise at a fixed seed)."""
@@ -210,7 +296,7 @@ def test_gradients_match_finite_differences(base):
 
     theta = jnp.array([2.3e-3, 4e-3, 3e-4, 40.0])
     value_and_grad = jax.jit(jax.value_and_grad(cost))
-    f = jax.jit(cost)
+    f = lambda th: value_and_grad(th)[0]  # noqa: E731  the same program gives the values
     _, g = value_and_grad(theta)
     g = np.asarray(g)
     assert np.all(np.isfinite(g)) and np.all(g != 0)

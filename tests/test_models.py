@@ -1,5 +1,7 @@
 """Object, trajectory, disturbance and adaptation models against independent expectations."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -213,10 +215,33 @@ def test_forgetting_factor_eq18():
 
 
 def test_default_scenario_is_a_pytree_that_vmaps():
+    """A scenario flattens to numeric leaves and back, and ``jax.vmap`` maps a model over a
+    batch held in any of its leaves: here the vibration amplitude and the push frequency."""
     sc = Scenario()
-    leaves = jax.tree_util.tree_leaves(sc)
+    leaves, treedef = jax.tree_util.tree_flatten(sc)
     assert all(hasattr(x, "shape") or isinstance(x, float) for x in leaves)
+    assert jax.tree_util.tree_unflatten(treedef, leaves) == sc
     assert sc.replace(vibration__amplitude=3.0).vibration.amplitude == 3.0
+
+    def loads(s, t):  # the object's vibration force and the push's wrench at time t
+        return (jnp.stack(disturbance.internal_forces(s.vibration, t, U)),
+                disturbance.external_wrench(s.push, t))
+
+    amps, freqs = jnp.array([1.0, 2.5, 7.0]), jnp.array([0.5, 1.0, 3.0])
+    sc = sc.replace(push__amplitude=50.0)
+    batch = sc.replace(vibration__amplitude=amps, push__frequency=freqs)
+    axes = jax.tree_util.tree_map(lambda _: None, sc)
+    axes = dataclasses.replace(axes, vibration=dataclasses.replace(axes.vibration, amplitude=0),
+                               push=dataclasses.replace(axes.push, frequency=0))
+    t = 0.123
+    force, wrench = jax.vmap(loads, in_axes=(axes, None))(batch, t)
+    assert force.shape[0] == 3 and wrench.shape[0] == 3
+    for i in range(3):
+        one = sc.replace(vibration__amplitude=float(amps[i]), push__frequency=float(freqs[i]))
+        f1, w1 = loads(one, t)
+        np.testing.assert_allclose(force[i], f1, rtol=1e-14)
+        np.testing.assert_allclose(wrench[i], w1, rtol=1e-14)
+    assert not np.allclose(force[0], force[1]) and not np.allclose(wrench[0], wrench[2])
 
 
 def test_frame_helpers_agree_with_fkine_jacobian_and_autodiff():

@@ -1,4 +1,4 @@
-"""Property test (issue 8): random scenarios over wide ranges of every numeric field, valid and
+"""Property test: random scenarios over wide ranges of every numeric field, valid and
 invalid. Each one either fails validation with a ValueError naming the field, or evaluates to a
 finite Summary with a finite gradient of the default tuning cost.
 

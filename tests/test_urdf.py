@@ -239,6 +239,70 @@ def test_a_rotation_that_is_not_one_is_refused():
                       mass=[1.0, 1.0], com=np.zeros((2, 3)), inertia=np.stack([np.eye(3)] * 2))
 
 
+# --------------------------------------------------------------------------- bad descriptions:
+# refused naming the file, the URDF link or joint and the allowed range
+
+def _arm_urdf():
+    return ('<robot name="a">' + _link("b") + _link("l1", _inertial(0.1, 2, 0.01, 0.02, 0.03))
+            + _link("l2", _inertial(0.0, 1, 0.01, 0.01, 0.01)) + _JOINTS + '</robot>')
+
+
+def test_malformed_xml_is_refused_naming_the_file_and_the_line(tmp_path):
+    path = tmp_path / "broken.urdf"
+    path.write_text('<robot name="a">\n<link name="b">\n</robot>')
+    with pytest.raises(ValueError, match=r"broken\.urdf.*not well-formed XML.*line 3"):
+        jb.load_urdf(path)
+    with pytest.raises(ValueError, match=r"URDF text.*not well-formed XML.*line 1"):
+        jb.load_urdf('<robot name="a"><link name="b"></robot>')
+
+
+@pytest.mark.parametrize("edit, match", [
+    (('<mass value="2"/>', '<mass value="-1"/>'), r"link 'l1'.*mass = -1 kg .*\[0, inf\)"),
+    (('<mass value="2"/>', '<mass value="nan"/>'), r"link 'l1'.*mass = nan kg .*\[0, inf\)"),
+    (('<mass value="2"/>', '<mass value="inf"/>'), r"link 'l1'.*mass = inf kg .*\[0, inf\)"),
+    (('ixx="0.01" iyy="0.02"', 'ixx="-0.01" iyy="0.02"'),
+     r"link 'l1'.*inertia .*symmetric positive semi-definite.*eigenvalues >= 0"),
+    (('izz="0.03" ixy="0"', 'izz="0.03" ixy="0.05"'),
+     r"link 'l1'.*inertia .*symmetric positive semi-definite"),
+    (('izz="0.01" ixy="0" ixz="0" iyz="0"', 'izz="0.01" ixy="0" ixz="0" iyz="nan"'),
+     r"link 'l2'.*inertia iyz.*finite"),
+    (('<origin xyz="0.1 0 0"/>', '<origin xyz="0.1 0 inf"/>'),
+     r"link 'l1'.*inertial origin xyz.*finite"),
+    (('<origin xyz="0.2 0 0"', '<origin xyz="0.2 nan 0"'), r"joint 'j2'.*origin xyz.*finite"),
+    (('rpy="0.1 0.2 0.3"', 'rpy="0.1 inf 0.3"'), r"joint 'j2'.*origin rpy.*finite"),
+    (('<axis xyz="1 0 0"/>', '<axis xyz="1 nan 0"/>'), r"joint 'j2'.*axis.*finite"),
+    (('effort="5"', 'effort="nan"'), r"joint 'j2'.*limit effort.*finite"),
+    (('upper="1"', 'upper="inf"'), r"joint 'j2'.*limit upper.*finite"),
+], ids=["negative mass", "nan mass", "inf mass", "negative moment", "indefinite inertia",
+        "nan inertia", "inf inertial origin", "nan joint origin", "inf joint rpy", "nan axis",
+        "nan effort", "inf upper limit"])
+def test_bad_numbers_are_refused_naming_the_file_and_the_element(tmp_path, edit, match):
+    text = _arm_urdf()
+    assert text.count(edit[0]) == 1
+    path = tmp_path / "arm.urdf"
+    path.write_text(text.replace(*edit))
+    with pytest.raises(ValueError, match=r"arm\.urdf.*" + match):
+        jb.load_urdf(path, "b", "l2")
+
+
+def test_principal_moments_that_no_rigid_body_has_are_warned_of(tmp_path):
+    """A + B >= C for every permutation of the principal moments (each is the integral of a
+    sum of two squared distances): a link that breaks it is warned of by name; the shipped
+    arms do not."""
+    import warnings
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(_arm_urdf().replace('iyy="0.02" izz="0.03"', 'iyy="0.02" izz="0.05"'))
+    with pytest.warns(UserWarning, match=r"arm\.urdf.*link 'l1'.*principal moments.*"
+                                         r"A \+ B >= C"):
+        jb.load_urdf(path, "b", "l2")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jb.load_urdf(_arm_urdf(), "b", "l2")
+        for fname, root, tip in SHIPPED.values():
+            jb.load_urdf(urdf.DATA / fname, root, tip)
+
+
 @pytest.fixture(scope="module")
 def panda_reference():
     spec = jb.ARMS["panda"]
@@ -298,6 +362,87 @@ def test_null_space_term_pulls_the_joints_to_the_posture_and_not_the_hand(panda_
         N0 = gap[0]
         assert gap[-1] < 1e-3 * N0 and gap[1000] < 0.02 * N0  # exp(-5 t): 7e-3 at t = 1 s
         assert np.linalg.norm(ref.q[-1] - q0) > 0.05  # the joints did move
+
+
+# --------------------------------------------------------------------------- redundant arm:
+# qdd* is the rate of qd*, and the self-motion stays out of the hand's motion at any damping
+
+#: a posture away from the Panda's start, for the self-motion to pull towards, rad
+POSTURE_OFFSET = [0.3, -0.2, 0.25, 0.1, -0.3, 0.2, 0.1]
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_jacobian_rate_from_the_jacobian_is_its_time_derivative(name):
+    """``trajectory.jacobian_rate(J, qd)``, built from J alone, equals d/dt J(q + t qd) at t = 0
+    (forward mode through ``robot.jacobian``), and Jdot qd is ``robot.jacobian_rate_times``."""
+    spec = jb.ARMS[name]
+    arm = spec.build()
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q = jnp.asarray(np.asarray(spec.posture) + rng.uniform(-0.5, 0.5, arm.n))
+        qd = jnp.asarray(rng.uniform(-1.0, 1.0, arm.n))
+        J, Jdot = jax.jvp(lambda q: jb.jacobian(arm, q), (q,), (qd,))
+        rate = jnp.stack([jnp.stack(row) for row in trajectory.jacobian_rate(J, qd)])
+        np.testing.assert_allclose(rate, Jdot, atol=1e-12)
+        np.testing.assert_allclose(rate @ qd, robot.jacobian_rate_times(
+            robot.link_frames(arm, q), qd), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def panda_open_loop(panda_reference):
+    """``run(redundancy, posture)``: the Panda's joint reference steps over the first 1.2 s of
+    the path, each step started at the hand's own pose (no pose error, no Newton correction),
+    so that q* moves at qd* alone: the curve along which qdd* must be the rate of qd*."""
+    arm, q0, _, _ = panda_reference
+    traj = jb.MinimumJerk()
+
+    @jax.jit
+    def run(redundancy, posture):
+        def step(q, k):
+            hand = robot.link_frames(arm, q)[-1]
+            p_ref = trajectory.task_reference(traj, jnp.zeros(3), k * 1e-3)[0]
+            start = (hand[:3, 3] - p_ref, hand[:3, :3])
+            return trajectory.joint_reference_step(arm, jnp.eye(3), start, traj, 1e-3, q,
+                                                   k * 1e-3, redundancy, posture)
+        return jax.lax.scan(step, q0, jnp.arange(1200.0))[1]
+
+    return run
+
+
+@pytest.mark.parametrize("gain, damping", [(0.0, 0.0), (5.0, 0.0), (5.0, 0.1)])
+def test_redundant_joint_acceleration_is_the_rate_of_the_joint_velocity(
+        panda_reference, panda_open_loop, gain, damping):
+    """qdd* is d/dt qd*(q*, t) with q* moving at qd*, eqs. (11)-(12), the rates of J# and of
+    the null-space term included: the central differences of the qd* series equal qdd* to
+    O(dt^2) while the hand moves and the self-motion pulls towards another posture, undamped
+    and damped; undamped, also along the step's own reference (which then moves at qd*)."""
+    arm, q0, T0, run = panda_reference
+    redundancy = jb.Redundancy(gain=jnp.asarray(gain), damping=jnp.asarray(damping))
+    posture = q0 + jnp.asarray(POSTURE_OFFSET) if gain else q0
+    refs = [panda_open_loop(redundancy, posture)]
+    if damping == 0.0:
+        refs.append(run(jb.MinimumJerk(), redundancy, posture))
+    for ref in refs:
+        rate = (ref.qd[2:] - ref.qd[:-2]) / 2e-3
+        t = np.arange(1, ref.qd.shape[0] - 1) * 1e-3
+        smooth = np.abs(t - 2.4) > 0.01  # the path's jerk jumps at T/2, where it turns back
+        np.testing.assert_allclose(rate[smooth], ref.qdd[1:-1][smooth], rtol=0, atol=2e-5)
+        assert float(jnp.max(jnp.abs(ref.qdd))) > 0.3  # the accelerations are not all small
+
+
+def test_damped_self_motion_does_not_move_the_hand(panda_reference):
+    """With damping > 0 the posture term's projector is exact (J N = 0): with the hand held
+    still, J(q*) qd* = 0 while the joints move towards another posture, and fkine(q*) holds."""
+    arm, q0, T0, run = panda_reference
+    still = jb.MinimumJerk(displacement=jnp.zeros(3))
+    ref = run(still, jb.Redundancy(gain=jnp.asarray(5.0), damping=jnp.asarray(0.1)),
+              q0 + jnp.asarray(POSTURE_OFFSET))
+    J = jax.vmap(lambda q: jb.jacobian(arm, q))(ref.q)
+    hand = jnp.einsum("kij,kj->ki", J, ref.qd)  # hand twist (6,) of the posture term, each step
+    assert float(jnp.max(jnp.abs(hand))) < 1e-8
+    assert float(jnp.max(jnp.abs(ref.qd))) > 0.5 and float(jnp.linalg.norm(ref.q[-1] - q0)) > 0.05
+    T = jax.vmap(lambda q: jb.fkine(arm, q))(ref.q)
+    np.testing.assert_allclose(T, jnp.broadcast_to(T0, T.shape), atol=1e-9)
 
 
 def test_the_paper_on_other_arms_maps_joints_by_role():
@@ -381,9 +526,6 @@ def _facing_pumas(n_steps=40):
     return sc, scenarios.arm_pair(sc), right_arm, q_right, target
 
 
-# slow: two Pandas run alike in both engines above; the facing pair's placement (arm_pair) is
-# checked by test_mujoco's forward kinematics of the MJCF bodies
-@pytest.mark.slow
 def test_facing_arms_of_two_models_run_alike_in_both_engines():
     """Per-arm models (``right_arm``) and base poses (``base_yaw``, ``right_base_offset``):
     the yaw turns the right arm's whole chain in the world; the hands start p* apart along

@@ -181,8 +181,9 @@ def _joint_reference(p: Prepared, i, q_pred, path, zero, c):
             factor = c(cholesky(c(tuple(map(tuple, A)))))
             return lambda b: Vec(cho_solve(factor, tuple(b), c))
 
-        solve, project = trajectory.redundant_solvers(J, gram_factor, p.redundancy, mtv, mv)
-        null = (project, p.posture[i])
+        solve, rates = trajectory.redundant_solvers(J, gram_factor, p.redundancy, mtv, mv,
+                                                    lambda rows: Vec(Vec(r) for r in rows))
+        null = (rates, p.posture[i])
     jdot = lambda w: vec(K.jacobian_rate_times(ch, tuple(w)))
     return trajectory.resolved_rates(q_pred, solve, jdot, pose_err, concat(v, zero),
                                      concat(a, zero), p.dt, null)
