@@ -68,8 +68,6 @@ def test_pinocchio_row_says_how_to_install(monkeypatch):
     assert "jaxbiman (lax.scan" in table
 
 
-# slow: a bench section's smoke run (the bench itself is not a test)
-@pytest.mark.slow
 def test_robust_update_section_reports_checkpoint_memory():
     """Section 6 on a tiny size: the table has its three rows, and XLA's memory plan of the
     update is smaller with jax.checkpoint than without (the reason it is the default)."""

@@ -116,8 +116,6 @@ def test_constant_impedance_with_zero_gains_is_the_no_adaptation_study():
     np.testing.assert_allclose(np.asarray(a.x), np.asarray(b.x), rtol=0, atol=1e-14)
 
 
-# slow: the user law's rollouts equal on both engines in the test above
-@pytest.mark.slow
 def test_a_user_law_runs_in_run_sweep_on_the_fast_engine_and_sweeps_its_own_leaves():
     sc = _scenarios()["scheduled"].replace(n_steps=60)
     axes = {"vibration.amplitude": [0.0, 10.0], "controller.task.b": [1.0, 30.0]}

@@ -8,26 +8,10 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from figure_checks import unlabelled as _unlabelled  # noqa: E402
 
 import jaxbiman as jb  # noqa: E402
 from jaxbiman import plots, reproduce  # noqa: E402
-
-
-def _unlabelled(fig):
-    """(title or index, which) of every axes missing a label; colour bars need one label."""
-    missing = []
-    for i, ax in enumerate(fig.axes):
-        name = ax.get_title() or f"axes {i}"
-        if not ax.has_data() and not ax.collections and not ax.images:
-            continue  # an annotation-only panel
-        if getattr(ax, "_colorbar", None) is not None or ax.get_label() == "<colorbar>":
-            if not (ax.get_ylabel() or ax.get_xlabel()):
-                missing.append((name, "colour bar"))
-            continue
-        for which, label in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
-            if not label.strip():
-                missing.append((name, which))
-    return missing
 
 
 @pytest.fixture(scope="module")

@@ -180,8 +180,6 @@ def test_no_adaptation_drop_is_the_same_event(rollouts):
     assert float(fin_f.failure_time) == pytest.approx(float(fin_r.failure_time), abs=1e-12)
 
 
-# slow: the leaf test below compares the vmapped fast engine with the reference on every log field
-@pytest.mark.slow
 def test_vmapped_evaluate_equals_single_reference_runs():
     base = jb.paper_scenario("task_space", n_steps=100)
     amps = np.array([0.0, 10.0, 40.0])
@@ -287,11 +285,7 @@ def _hardware_base():
 
 
 #: the hardware base has no further idle leaf: its new leaves all move the log.
-# the hardware base holds every leaf of the paper's base too, so the default run takes it alone
-# (the paper scenarios' code path without hardware parts is held equal by
-# test_fast_rollout_equals_reference); -m slow adds the paper base
-@pytest.mark.parametrize("make_base", [pytest.param(_paper_base, id="paper",
-                                                    marks=pytest.mark.slow),
+@pytest.mark.parametrize("make_base", [pytest.param(_paper_base, id="paper"),
                                        pytest.param(_hardware_base, id="hardware")])
 def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     """Perturb every numeric leaf of a Scenario, found by walking the tree (so a new field is
@@ -333,11 +327,20 @@ def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     assert idle == IDLE_LEAVES
 
 
-def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values():
-    """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a 100-step
-    rollout compiles as one kernel (XLA:CPU's small call) on the reference engine, the fast
-    engine runs without fusion cuts under multi-output fusion, and both give this process's
-    values (default options, cuts in) to 1e-12; a user's own backend options are kept."""
+def _conditionals(sc) -> int:
+    """The fusion cuts (``cond`` equations) in the fast engine's traced evaluation of ``sc``,
+    traced afresh (under ``disable_jit`` no jit cache answers for the flags read at trace)."""
+    with jax.disable_jit():
+        return str(jax.make_jaxpr(lambda s: jb.evaluate(s, engine="fast"))(sc)).count(" cond[")
+
+
+def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkeypatch):
+    """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a rollout
+    compiles as one kernel (XLA:CPU's small call) on the reference engine and gives this
+    process's values (default options) to 1e-12; the fast engine traces its fusion cuts under
+    the default options and none under multi-output fusion; a user's own backend options are
+    kept. The subprocess compiles the reference program that test_simulation's substeps test
+    compiles in this process (task_space, 300 steps)."""
     import json
     import os
     import subprocess
@@ -349,35 +352,36 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values():
         "--xla_cpu_enable_fast_math=false " + xla.CPU_OPTIONS)
     assert xla.with_multi_output_fusion(xla.with_cpu_options("")) == (
         "--xla_backend_extra_options=" + xla.MULTI_OUTPUT_FUSION + "," + xla.ONE_KERNEL_LOOPS)
-    assert not xla.multi_output_fusion()  # this process: default options, the cuts are in
+    # the fast engine's cuts: in the traced step under default options, gone under
+    # multi-output fusion (read from XLA_FLAGS when the step is traced; nothing is compiled)
+    short = jb.paper_scenario("hybrid_external", n_steps=2)
+    assert not xla.multi_output_fusion()
+    assert _conditionals(short) > 0
+    monkeypatch.setenv("XLA_FLAGS", xla.with_cpu_options(os.environ.get("XLA_FLAGS", ""),
+                                                          multi_output=True))
+    assert xla.multi_output_fusion() and _conditionals(short) == 0
+    monkeypatch.undo()
+    assert not xla.multi_output_fusion()
     code = (
         "import json, jax\n"
         "from jaxbiman.kernels import xla\n"
-        "assert xla.use_cpu_options(True) and not xla.use_cpu_options(True)\n"
-        "assert xla.multi_output_fusion()\n"
+        "assert xla.use_cpu_options() and not xla.use_cpu_options()\n"
+        "assert not xla.multi_output_fusion()\n"
         "jax.config.update('jax_enable_x64', True)\n"
         "import numpy as np, jaxbiman as jb\n"
-        "sc = jb.paper_scenario('hybrid_external', n_steps=100)\n"
-        "out = {}\n"
-        "for engine in ('reference', 'fast'):\n"
-        "    c = jax.jit(lambda s: jb.evaluate(s, engine=engine)).lower(sc).compile()\n"
-        "    s = c(sc)\n"
-        "    out[engine] = {'one_kernel': 'xla_cpu_small_call' in c.as_text(),\n"
-        "        'conditionals': c.as_text().count(' conditional('),\n"
-        "        'error': np.asarray(s.rms_tracking_error).tolist(),\n"
-        "        'effort': np.asarray(s.effort).tolist()}\n"
-        "print('JSON' + json.dumps(out))\n")
+        "sc = jb.paper_scenario('task_space', n_steps=300)\n"
+        "c = jax.jit(lambda s: jb.evaluate(s, engine='reference')).lower(sc).compile()\n"
+        "s = c(sc)\n"
+        "print('JSON' + json.dumps({'one_kernel': 'xla_cpu_small_call' in c.as_text(),\n"
+        "    'error': np.asarray(s.rms_tracking_error).tolist(),\n"
+        "    'effort': np.asarray(s.effort).tolist()}))\n")
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=900)
     line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
     assert line, res.stderr[-2000:]
     there = json.loads(line[4:])
-    assert there["reference"]["one_kernel"]
-    assert there["fast"]["conditionals"] == 0  # no cut: multi-output fusion duplicates nothing
-    for engine in ("reference", "fast"):
-        here = jb.evaluate(jb.paper_scenario("hybrid_external", n_steps=100), engine=engine)
-        np.testing.assert_allclose(there[engine]["error"], np.asarray(here.rms_tracking_error),
-                                   rtol=1e-12)
-        np.testing.assert_allclose(there[engine]["effort"], np.asarray(here.effort),
-                                   rtol=1e-12)
+    assert there["one_kernel"]
+    here = simulate.evaluate(jb.paper_scenario("task_space", n_steps=300))
+    np.testing.assert_allclose(there["error"], np.asarray(here.rms_tracking_error), rtol=1e-12)
+    np.testing.assert_allclose(there["effort"], np.asarray(here.effort), rtol=1e-12)

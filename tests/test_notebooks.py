@@ -12,11 +12,6 @@ from nbclient import NotebookClient
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
-# slow: each notebook's quick run takes 1-14 minutes of compiles in its own kernel, and the
-# library calls it makes are tested in the modules beside it (test_simulation, test_studies,
-# test_tuning, test_hardware, test_boundary); the default run keeps the stored-notebook checks
-# below. `pytest -m slow tests/test_notebooks.py` runs them all.
-@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_in_quick_mode(path, monkeypatch):
     monkeypatch.setenv("JAXBIMAN_QUICK", "1")

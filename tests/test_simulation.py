@@ -76,16 +76,18 @@ def test_evaluate_matches_summarise_of_rollout(short_logs):
                                        atol=1e-14, err_msg=key)
 
 
-def test_physics_substeps_converge():
+def test_physics_substeps_change_the_result_and_converge():
+    """Finer physics steps move the result, by less each time the step is halved again, and
+    the 1-step result is already close (first-order Euler between control periods)."""
     base = paper_scenario("task_space", n_steps=SHORT)
-    s1 = simulate.evaluate(base)
-    s4 = simulate.evaluate(dataclasses.replace(base, substeps=4))
-    rel = np.abs(np.asarray(s4.rms_position_error_m) / np.asarray(s1.rms_position_error_m) - 1)
-    assert np.all(rel < 0.05)
+    err = {n: np.asarray(simulate.evaluate(dataclasses.replace(base, substeps=n))
+                         .rms_position_error_m) for n in (1, 4, 8)}
+    d14, d48 = np.abs(err[4] - err[1]), np.abs(err[8] - err[4])
+    assert np.all(d14 > 1e-9 * np.abs(err[1])), "substeps do not change the result"
+    assert np.all(d48 < d14), (d14, d48)
+    assert np.all(d14 < 0.05 * np.abs(err[1]))
 
 
-# slow: test_studies' sweep test equals single runs through the same vmap
-@pytest.mark.slow
 def test_vmap_over_conditions_matches_single_runs():
     base = paper_scenario("task_space", n_steps=100)
     amps = jnp.array([0.0, 5.0, 10.0])
@@ -120,7 +122,7 @@ def test_gradient_through_rollout_matches_finite_differences():
 @pytest.mark.parametrize("override", [{"ball__stiffness": 1e9}, {"vibration__amplitude": 1e150}],
                          ids=["stiff_ball", "huge_vibration"])
 def test_gradient_stays_finite_after_an_instability(override):
-    """Issue 8: the forward Summary of a run that blows up is finite, and so must its gradient
+    """The forward Summary of a run that blows up is finite, and so must its gradient
     be; the frozen state is the last one within the limits."""
     sc = paper_scenario("task_space", n_steps=100).replace(**override)
     log, final = simulate.rollout(sc, return_state=True)
@@ -205,7 +207,8 @@ def test_error_message_states_value_and_range():
     ({"trajectory__duration": float("nan")}, "Scenario.trajectory.duration"),
 ])
 def test_replace_and_validate_name_the_field_of_a_bad_value(change, field):
-    """Issue 8: these escaped as ZeroDivisionError, a NaN-to-int error or silence."""
+    """Each is refused naming the field (unchecked: a ZeroDivisionError, a NaN-to-int error or
+    silence)."""
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
         jb.validate(paper_scenario("task_space", n_steps=5).replace(**change))
 
@@ -217,7 +220,7 @@ def test_replace_and_validate_name_the_field_of_a_bad_value(change, field):
     ({"vibration__amplitude": True}, r"Scenario\.vibration\.amplitude must be a real"),
 ])
 def test_replace_rejects_values_of_the_wrong_kind(change, message):
-    """Issue 8: these escaped as JAX errors deep inside, or ran silently."""
+    """Each is refused naming the field (unchecked: a JAX error deep inside, or a silent run)."""
     with pytest.raises(ValueError, match=message):
         paper_scenario("task_space", n_steps=5).replace(**change)
 

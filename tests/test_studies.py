@@ -66,16 +66,25 @@ def test_sweep_rejects_empty_and_unequal_axes(base):
                         product=False)
 
 
+@pytest.mark.parametrize("axes, product", [
+    ({"vibration.amplitude": []}, True),
+    ({"vibration.amplitude": [1.0, 2.0], "ball.mass": np.array([])}, True),
+    ({"vibration.amplitude": [1.0], "controller.margin_space": []}, True),
+], ids=["list", "array beside another", "choices"])
+def test_sweep_names_an_empty_axis(base, axes, product):
+    """An axis with no values is named before anything is built or compiled."""
+    empty = next(k for k, v in axes.items() if len(v) == 0)
+    with pytest.raises(ValueError, match=rf"axis '{empty}' has no values.*at least one value"):
+        sweep.run_sweep(base, axes, product=product)
+
 def test_sweep_validates_every_condition_first(base):
     with pytest.raises(ValueError, match="ball.mass"):
         sweep.run_sweep(base, {"ball.mass": [1.0, -1.0]})
 
 
-# slow: float32 stays float32 in test_robot and test_simulation; this adds sweep and tune
-@pytest.mark.slow
 def test_float32_sweep_and_tune_stay_float32():
-    """Issue 8: axis values and log-gains take the scenario's dtype (was a scan carry
-    float32 vs float64 error)."""
+    """Axis values and log-gains take the scenario's dtype, so a float32 scan carry meets no
+    float64 value."""
     import jax.numpy as jnp
 
     from jaxbiman import cast_floating
@@ -88,8 +97,6 @@ def test_float32_sweep_and_tune_stay_float32():
     assert np.all(np.isfinite(r.cost)) and r.params["controller.margin"].dtype == np.float32
 
 
-# slow: tune runs in test_usability's CLI tune and descends in test_tuning's step rejection
-@pytest.mark.slow
 def test_tuning_lowers_the_cost(base):
     res = tuning.tune(base, ["controller.margin"], steps=3, learning_rate=0.2)
     assert res.cost[-1] < res.cost[0]
@@ -169,7 +176,8 @@ def test_cli_rejects_a_bad_device_count(capsys):
     assert "--cpu-devices: wants an integer >= 1, got 0" in capsys.readouterr().err
 
 
-def test_cli_sweep_writes_results_and_reruns_from_its_scenario_file(tmp_path, capsys):
+def test_cli_sweep_writes_results_and_reruns_from_its_scenario_file(tmp_path, capsys,
+                                                                    saved_figures):
     out = tmp_path / "sw"
     code = cli.main(["--no-cache", "sweep", "--scenario", "task_space", "--steps", "120",
                      "--axis", "vibration.amplitude=0:10:2", "--out", str(out),
@@ -178,6 +186,16 @@ def test_cli_sweep_writes_results_and_reruns_from_its_scenario_file(tmp_path, ca
     doc = json.loads(capsys.readouterr().out)
     assert doc["conditions"] == 2 and doc["completed"] == 2
     assert (out / "sweep.png").exists() and (out / "results.tsv").exists()
+    # the figure shows the table: the metric's mean against the swept amplitude, labelled
+    rows = [line.split("\t") for line in (out / "results.tsv").read_text().splitlines()]
+    column = rows[0].index("rms_tracking_error_mean")
+    table = {float(r[0]): float(r[column]) for r in rows[1:]}
+    fig = saved_figures["sweep.png"]
+    (ax,) = fig.axes
+    assert ax.get_xlabel() == "vibration.amplitude (N)" and ax.get_ylabel()
+    line = ax.lines[0]
+    np.testing.assert_allclose(line.get_xdata(), sorted(table))
+    np.testing.assert_allclose(line.get_ydata(), [table[x] for x in sorted(table)], rtol=1e-5)
     again = tmp_path / "again"  # the study from its files alone
     assert cli.main(["--no-cache", "sweep", "--scenario-file", str(out / "scenario.json"),
                      "--axis", "vibration.amplitude=0:10:2", "--out", str(again),
@@ -191,8 +209,10 @@ def test_cli_axis_parse_errors():
         cli._parse_axis("vibration.amplitude")
 
 
-def test_reproduce_writes_figures_tables_and_json(tmp_path):
+def test_reproduce_writes_figures_tables_and_json(tmp_path, saved_figures):
     """The main job end to end on a short horizon (the claims are tested on the full one)."""
+    from figure_checks import line_data, unlabelled
+
     from jaxbiman.reproduce import run_reproduction
 
     lines = []
@@ -200,6 +220,22 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path):
     for name in ("fig4_tracking.png", "fig5_task_adaptation.png", "fig7_tracking_error.png",
                  "fig8_adaptation_compare.png", "fig9_joint_adaptation.png", "summary.md"):
         assert (tmp_path / name).stat().st_size > 0, name
+    # what the figures show: labelled axes, finite time series over the horizon (0.3 s) ...
+    figs = {k: v for k, v in saved_figures.items() if k.startswith("fig")}
+    assert len(figs) == 5
+    for name, fig in figs.items():
+        assert unlabelled(fig) == [], name
+        series = line_data(fig)
+        assert series, name
+        for i, x, y in series:
+            assert np.all(np.isfinite(y)), (name, i)
+            assert x.min() >= 0 and x.max() <= 0.3 + 1e-9, (name, i)
+        assert max(x.max() for _, x, _ in series) > 0.25, name  # the run lasts the horizon
+    # ... and fig. 5's stiffness panel is the summary's peak diag K_x (left arm, x, y, z)
+    summary = json.loads((tmp_path / "summary.json").read_text())["scenarios"]["task_space"]
+    stiffness = figs["fig5_task_adaptation.png"].axes[1]
+    peaks = [np.max(np.abs(line.get_ydata())) for line in stiffness.lines[:3]]
+    np.testing.assert_allclose(peaks, summary["peak_stiffness_diag"][0][:3], rtol=1e-6)
     from PIL import Image
 
     for name in doc["scenarios"]:  # one short animation per scenario, small files
@@ -217,7 +253,7 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path):
         assert np.shape(d["peak_stiffness_diag"]) == (2, 6)
     assert on_disk["scenarios"]["no_adaptation"]["failure"] == "dropped"
     md = (tmp_path / "summary.md").read_text()
-    assert "need not add up to 100 %" in md and "(N/m)" in md  # issue 19: readable tables
+    assert "need not add up to 100 %" in md and "(N/m)" in md  # readable tables
     assert on_disk["config"]["task_space"]["ball"]["radius"] == 0.25
     assert on_disk["config"]["task_space"]["controller"]["task"]["form"] == "per_step"
     assert doc["claims"][0]["holds"]
@@ -255,7 +291,7 @@ def test_sweep_shards_across_devices(tmp_path):
     np.testing.assert_allclose(sharded, local["rms_tracking_error"], rtol=1e-10)
 
 
-# ----------------------------------------------------------------- issue 8: reliability
+# ----------------------------------------------------------------- reliability
 
 
 def _tiny_sweep(out, **kw):
@@ -474,7 +510,7 @@ def test_sweep_scripts_write_quick_runs_apart(monkeypatch):
         "vibration-quick", "vibration", "push-quick", "push", "object-quick", "object"]
 
 
-# ----------------------------------------------------------------- issue 11: sweeps at scale
+# ----------------------------------------------------------------- sweeps at scale
 
 
 @pytest.fixture(scope="module")
@@ -617,7 +653,7 @@ def test_paper_studies_on_another_base_scenario(tmp_path, capsys):
 
 
 def test_sensitivity_to_every_gain_matches_finite_differences():
-    """Issue 10, item 5: d(pose error)/d log(gain) and d(effort)/d log(gain) by autodiff
+    """d(pose error)/d log(gain) and d(effort)/d log(gain) by autodiff
     through the rollout against central finite differences, for every entry of every gain."""
     sc = paper_scenario("hybrid_external", n_steps=100)
     rows = tuning.sensitivity(sc)
@@ -635,7 +671,7 @@ def test_sensitivity_to_every_gain_matches_finite_differences():
 
 
 def test_robust_cost_has_a_gradient_before_and_after_a_drop():
-    """Issue 10: the smooth barrier pushes away from the drop distance; a run that fails still
+    """The smooth barrier pushes away from the drop distance; a run that fails still
     has a finite, non-zero gradient (the failure penalty alone has none)."""
     import jax
     import jax.numpy as jnp
@@ -656,8 +692,6 @@ def test_robust_cost_has_a_gradient_before_and_after_a_drop():
         tuning.batch_cost(costs, cvar=0.0)
 
 
-# slow: test_tuning checks the robust objective, its gradient and the CLI's robust tune
-@pytest.mark.slow
 def test_robust_tuning_lowers_the_batch_cost_and_reports_held_out():
     import jaxbiman as jb
 

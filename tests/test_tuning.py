@@ -1,4 +1,4 @@
-"""Robust tuning (issue 10): the batched objective, its gradient, CMA-ES on the same objective,
+"""Robust tuning: the batched objective, its gradient, CMA-ES on the same objective,
 held-out checks and the CLI's tuned.json round trip. Short horizons throughout."""
 
 import dataclasses
@@ -52,6 +52,32 @@ def test_batched_cost_gradient_matches_central_differences(objective, cost_fn):
     assert checked == 7 and any(float(np.max(np.abs(g))) > 1e-4 for g in grad.values())
 
 
+def test_fast_engine_gradient_equals_the_reference_and_central_differences(objective):
+    """The fast engine's batched gradient, which ``gradient_engine("auto")`` picks at realistic
+    batch sizes: its value and all 7 entries equal the reference engine's to 1e-9, and its two
+    largest entries equal central differences of the fast engine's own cost (step 1e-5 in log
+    space; the values come from the same compiled program, so one compile serves both)."""
+    fast = dataclasses.replace(objective, engine="fast")
+    theta = objective.theta0()
+    v_ref, g_ref = jax.jit(jax.value_and_grad(objective))(theta)
+    fast_value_and_grad = jax.jit(jax.value_and_grad(fast))
+    v_fast, g_fast = fast_value_and_grad(theta)
+    assert float(v_fast) == pytest.approx(float(v_ref), rel=1e-12)
+    scale = max(float(np.max(np.abs(g))) for g in g_ref.values())
+    for p in PATHS:
+        np.testing.assert_allclose(np.asarray(g_fast[p]), np.asarray(g_ref[p]), rtol=1e-9,
+                                   atol=1e-12 * scale, err_msg=p)
+    entries = sorted(((abs(float(np.asarray(g_fast[p])[i])), p, i) for p in PATHS
+                      for i in np.ndindex(np.shape(theta[p]))), reverse=True)[:2]
+    h = 1e-5
+    for _, p, i in entries:
+        bump = jnp.zeros_like(theta[p]).at[i].set(h)
+        up, down = (float(fast_value_and_grad({**theta, p: theta[p] + sign * bump})[0])
+                    for sign in (1.0, -1.0))
+        fd = (up - down) / (2 * h)
+        assert float(np.asarray(g_fast[p])[i]) == pytest.approx(fd, rel=1e-6, abs=1e-6 * scale)
+
+
 def test_population_is_the_objective_member_by_member(objective, cost_fn):
     theta = objective.theta0()
     offsets = jnp.array([0.0, 0.2, -0.3])
@@ -99,9 +125,6 @@ def test_objective_refuses_bad_set_ups(objective):
         base.with_gains({"controller.margin": [1.0, 2.0]})
 
 
-# slow: the CLI's tune round trip is in test_usability; the robust objective, CMA-ES and the
-# held-out table are tested in this module
-@pytest.mark.slow
 def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     """tuned.json round-trips into Scenario.with_gains and sweep --gains; held-out tables for
     paper, gradient and CMA-ES gains; an overlapping held-out set is one line, exit 2."""
@@ -110,7 +133,8 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     args = ["tune", "--param", "controller.kappa", "--param", "controller.task.q_force",
             "--train", "push.amplitude=10:100,n=2", "--heldout",
             "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "30",
-            "--compare", "cma", "--population", "2", "--out", str(out)]
+            "--compare", "cma", "--population", "2", "--engine", "reference",
+            "--out", str(out)]
     assert cli.main(args) == 0
     printed = json.loads(capsys.readouterr().out)
     doc = json.loads((out / "tuned.json").read_text())
@@ -139,7 +163,7 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
 
 
 def test_tuning_error_of_a_trajectory_does_not_depend_on_kappa():
-    """Issue 17: the tuning cost's tracking term is the pose error, so re-reading one fixed
+    """The tuning cost's tracking term is the pose error, so re-reading one fixed
     trajectory with another kappa (eps_x = de_x/dt + kappa e_x recomputed) leaves the tuning
     error and the whole robust cost unchanged, while RMS ||eps_x|| changes with kappa."""
     from jaxbiman import metrics, simulate
@@ -165,9 +189,6 @@ def test_tuning_error_of_a_trajectory_does_not_depend_on_kappa():
     assert float(tuning.tracking_cost(summaries[0])) == pytest.approx(1e3 * pose.mean())
 
 
-# slow: test_population_is_the_objective_member_by_member holds the batched objective equal
-# member by member
-@pytest.mark.slow
 def test_batched_runs_equal_separate_runs(objective):
     """descend_runs: R runs in one compiled call, each with its own learning rate, start and
     training draw, equal R separate descents (own Adam state and gradient clip per run)."""
@@ -188,10 +209,8 @@ def test_batched_runs_equal_separate_runs(objective):
     assert runs[0].cost[-1] != runs[1].cost[-1]
 
 
-# slow: test_cma_es_lowers_the_training_cost_and_counts_its_budget runs CMA-ES on the objective
-@pytest.mark.slow
 def test_cma_es_tells_what_it_evaluated_and_caps_its_step(objective, cost_fn):
-    """Issue 17: candidates are projected into the box, evaluated and told there (so every
+    """Candidates are projected into the box, evaluated and told there (so every
     recorded gain set is inside the box), the step size never exceeds the cap (a quarter of
     the box width by default), and batched runs equal separate ones seed by seed."""
     pytest.importorskip("evosax")

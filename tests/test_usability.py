@@ -1,10 +1,11 @@
-"""What a new user trips on (issue 19): typo suggestions with the full path, files named in
+"""What a new user trips on: typo suggestions with the full path, files named in
 every error about them, gains kept with their scenario, full-horizon tuned scenarios, one
 meaning of --steps, replace refusing bad values, progress inside a chunk, repeated grid values,
 readable tables and files, and the rollout animation. Short horizons throughout."""
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -109,8 +110,9 @@ def test_a_repeated_grid_value_is_refused(base):
 
 
 def test_progress_inside_a_chunk(base, monkeypatch):
-    """The compile time is printed, padding is named, and a chunk that runs longer than the
-    heartbeat says it is still running."""
+    """The compile time is printed, and a chunk that runs longer than the heartbeat says it is
+    still running. On one device a chunk is never padded (the padding to a multiple of two
+    devices is checked in a two-device process by test_studies' sharded sweep)."""
     monkeypatch.setattr(sweep, "HEARTBEAT_S", 0.005)
     executables.clear()  # a program compiled by an earlier test would be reused
     lines = []
@@ -119,10 +121,7 @@ def test_progress_inside_a_chunk(base, monkeypatch):
     text = "\n".join(lines)
     assert "compiled in" in text
     assert "chunk 1/1 running:" in text
-    import jax
-
-    if len(jax.local_devices()) > 1:
-        assert "padded to 4" in text
+    assert len(jax.local_devices()) == 1 and "padded" not in text, text
 
 
 def test_cli_gains_keep_their_scenario_and_tuned_files_the_full_horizon(tmp_path, capsys):
