@@ -1,4 +1,5 @@
-"""Routes to the tuning gradient, measured side by side in one run (issue 21, goals 3-5).
+"""Routes to the tuning gradient, measured side by side in one run (the goals for one rollout's
+speed, the gradient's compile and run, and the engine tuning takes).
 
 The parts below, each written into ``gradient_routes.json`` as soon as it is measured (a part run
 again replaces its own entry), and all of them rendered into ``gradient_routes.md``:
@@ -473,7 +474,7 @@ def _n(x) -> str:
 
 
 def markdown(doc: dict) -> str:
-    lines = ["# Routes to the tuning gradient and the one-rollout speed (issue 21)", "",
+    lines = ["# Routes to the tuning gradient and the one-rollout speed", "",
              f"Written by `python benchmarks/gradient_routes.py` ({doc.get('machine', '')}; "
              "float64, one call each after an AOT compile, so single runs: the VM's "
              "run-to-run spread is about ±15 %). Each section below is one setting of "

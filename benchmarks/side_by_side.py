@@ -1,4 +1,4 @@
-"""The batched fast engine of an earlier commit and of this checkout, side by side (issue 21).
+"""The batched fast engine of an earlier commit and of this checkout, side by side.
 
 The VM's speed moves between runs by more than a code change does, so one run of each says
 little. This alternates them: each round runs ``bench.batch_rows`` (B = 1,024 over 2 XLA:CPU

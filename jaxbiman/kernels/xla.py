@@ -30,7 +30,7 @@ backend options, read once when JAX starts its CPU backend, so the command line 
   0.7-0.11) is compiled instead as one kernel, as the runtime before the thunks did. At 400 kB
   the rollout of one scenario is one kernel on either engine and a batch of 4 is not: one paper
   rollout ran 28x faster on the fast engine (1,383 -> 38,527 two-arm steps/s) and 1.6x on the
-  reference (9,065 -> 14,737), with compiles 1.6x longer, in one session
+  reference (9,065 -> 14,737), with compiles 1.6x longer, in one run
   (``benchmarks/gradient_routes.md``). Batches stay kernel by kernel on purpose: as one kernel a
   batch of 16 took over 3 minutes to compile and one of 1,024 over 5.
 * ``xla_cpu_use_multi_output_fusion``. XLA:CPU's fusion then never duplicates work (which is
