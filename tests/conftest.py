@@ -38,6 +38,8 @@ _current = {"test": "(collection)"}
 # per test: [XLA compiles, XLA seconds, trace+lower seconds]; per program: [compiles, seconds]
 _by_test: dict = defaultdict(lambda: [0, 0.0, 0.0])
 _by_program: dict = defaultdict(lambda: [0, 0.0])
+# per test: [program name, XLA seconds] of each compile of a second or more
+_big: dict = defaultdict(list)
 
 
 def _listen(event, duration, **kwargs):
@@ -51,6 +53,8 @@ def _listen(event, duration, **kwargs):
         prog = _by_program[kwargs.get("fun_name", "?")]
         prog[0] += 1
         prog[1] += duration
+        if duration >= 1.0:
+            _big[_current["test"]].append([kwargs.get("fun_name", "?"), round(duration, 1)])
     else:
         row[2] += duration
 
@@ -67,7 +71,8 @@ def pytest_runtest_protocol(item, nextitem):
 
 def _budget() -> dict:
     return {"tests": {k: list(v) for k, v in _by_test.items()},
-            "programs": {k: list(v) for k, v in _by_program.items()}}
+            "programs": {k: list(v) for k, v in _by_program.items()},
+            "big_compiles": dict(_big)}
 
 
 def pytest_sessionfinish(session):
@@ -89,6 +94,8 @@ def pytest_testnodedown(node, error):
         prog = _by_program[name]
         prog[0] += n
         prog[1] += secs
+    for name, rows in budget.get("big_compiles", {}).items():
+        _big[name].extend(rows)
 
 
 def pytest_terminal_summary(terminalreporter, config):
