@@ -27,7 +27,7 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
 
 ``run_bench`` returns every number as a JSON-able dict; ``format_table`` renders it.
 
-The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (the five
+The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (the eight
 sections), ``computed_torque`` (section 5's job on jaxbiman), ``pin_adapter`` (the Pinocchio
 side), ``mujoco_adapter`` (the MuJoCo side) and ``tables`` (Markdown).
 """
