@@ -508,8 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--chunk", type=_positive_int, default=256,
                     help="conditions per compiled call")
     sw.add_argument("--engine", default="fast", choices=["fast", "reference"],
-                    help="the batched kernels, or the reference step (same numbers, compiles "
-                         "in seconds instead of ~20 s, slower per step)")
+                    help="the batched kernels, or the reference step (same numbers; compiles "
+                         "faster, runs slower per step; see docs/PERFORMANCE.md)")
     sw.add_argument("--metric", default="rms_tracking_error", choices=_summary_metrics(),
                     metavar="METRIC", help="Summary field to plot and tabulate (any field of "
                     "jaxbiman.Summary, e.g. effort, peak_stiffness_diag)")
@@ -573,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     _timing_options(bo)
     bo.add_argument("--engine", default="reference", choices=["fast", "reference"],
                     help="engine of the batched margin and its derivative (the reference's "
-                         "forward mode compiles in ~7 s; the fast one's in ~1 min)")
+                         "forward mode compiles and runs faster; see docs/BOUNDARY.md)")
     bo.add_argument("--sensitivity", action="store_true",
                     help="also d(critical)/d log(gain) of every gain (implicit function "
                          "theorem; sensitivity.txt, sensitivity.json)")

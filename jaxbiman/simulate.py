@@ -47,10 +47,10 @@ __all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "refe
 _AXIS = (0.0, 1.0, 0.0)  # grasp axis, world +y (eq. (13))
 
 #: ``'fast'``: the scalar-tuple kernels of :mod:`jaxbiman.kernels`, built to vectorise under
-#: ``vmap`` (11x the reference at a batch of 1,024 on one device, but several times slower on
-#: one unbatched rollout, where it compiles to thousands of tiny kernels); ``'reference'``: the
-#: readable array step :func:`reference_step` they equal; ``'auto'`` (default): ``'fast'`` when
-#: the scenario arrives batched by ``jax.vmap``, else ``'reference'``.
+#: ``vmap`` (much faster than the reference in wide batches, but slower on one unbatched
+#: rollout, where it compiles to thousands of tiny kernels; docs/PERFORMANCE.md);
+#: ``'reference'``: the readable array step :func:`reference_step` they equal; ``'auto'``
+#: (default): ``'fast'`` when the scenario arrives batched by ``jax.vmap``, else ``'reference'``.
 ENGINES = ("auto", "fast", "reference")
 
 
@@ -427,8 +427,8 @@ def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
             sc, lambda row, acc: (metrics.update(acc, row), None),
             _kernel.split_tree(acc0), initial_state(sc))
     if checkpoint or engine != "reference":
-        # the fast kernels always rematerialise: their reverse mode compiles in 88 s instead of
-        # 140 s and runs 1.4x faster (batch 64, measured), and the forward pass is unchanged
+        # the fast kernels always rematerialise: their reverse mode then compiles and runs
+        # faster (docs/PERFORMANCE.md), and the forward pass is unchanged
         body = jax.checkpoint(body)
     (_, acc), _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
     if engine != "reference":
@@ -463,9 +463,9 @@ def evaluate(scenario: Scenario, *, checkpoint: bool = False,
     differentiate (``jax.vmap``, ``jax.grad`` and ``jax.jit`` compose with it; validation runs
     only on concrete inputs). ``checkpoint=True`` cuts the memory of ``jax.grad`` through it
     (each step is recomputed in the backward pass instead of stored). ``engine`` is one of
-    :data:`ENGINES`; the fast engine always checkpoints (its gradient compiles in about 1.5
-    minutes on 2 cores, the reference's in about 11 s: for gradients of one scenario, or where
-    compile time matters, use ``engine='reference'``).
+    :data:`ENGINES`; the fast engine always checkpoints (its gradient compiles slowly, the
+    reference's several times faster: for gradients of one scenario, or where compile time
+    matters, use ``engine='reference'``; see docs/PERFORMANCE.md).
     """
     engine = _choose_engine(engine, scenario)
     if is_concrete(scenario):

@@ -293,7 +293,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     theta = {p: v[None] for p, v in log_gains(base, paths).items()}  # one run
     log_bounds = _log_bounds(bounds, base, paths, jnp.result_type(base.q0), "tune")
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
-    # compiles in ~11 s (the fast kernels' takes ~1.5 min; README, Performance).
+    # compiles several times faster than the fast kernels' (docs/PERFORMANCE.md).
     loss = lambda th: cost(evaluate(with_gains(base, th), engine="reference"))  # noqa: E731
     # optax.adam(lr) is scale_by_adam, then scale(-lr): the learning rate is the run's scale
     opt = optimizer or optax.chain(optax.scale_by_adam(), optax.scale(-1.0))
@@ -439,14 +439,13 @@ def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
 
 
 #: ``engine="auto"`` takes the fast engine's gradient for a batch of at least this many
-#: rollouts per call, and only over at least :data:`FAST_GRADIENT_WORK` update-steps. Measured
-#: side by side on 2 cores, float64, 4,800 steps (benchmarks/gradient_routes.md): an update of
-#: the fast engine costs about the same at 4 rollouts as at 16 (its ~3,000 scalar kernels per
-#: step are launch-bound), 1.8x the reference's at 4 and 0.46-0.49x at 16, and its gradient
-#: compiles 5-7x longer (267-298 s against 42-56 s on that VM).
+#: rollouts per call, and only over at least :data:`FAST_GRADIENT_WORK` update-steps: an update
+#: of the fast engine costs about the same at 4 rollouts as at 16 (its ~3,000 scalar kernels per
+#: step are launch-bound), more than the reference's at 4 and less at 16, and its gradient
+#: compiles several times longer (benchmarks/gradient_routes.md; docs/PERFORMANCE.md).
 FAST_GRADIENT_BATCH = 16
 #: value-and-gradient calls x control steps per rollout from which the fast gradient's faster
-#: updates repay its longer compile (at 16 rollouts x 4,800 steps: about 8 updates).
+#: updates repay its longer compile (at 16 rollouts x 4,800 steps: a few updates).
 FAST_GRADIENT_WORK = 50_000
 
 

@@ -1,22 +1,18 @@
-"""The one place that knows XLA:CPU internals.
+"""The one place that knows XLA:CPU internals. The measurements behind each choice here are in
+docs/PERFORMANCE.md (*Measurements behind the code's choices*).
 
 :func:`cut` is a fusion barrier. XLA duplicates shared scalar work into every kernel that
-consumes it (measured on jax 0.10.2: ~75k scalar operations per two-arm step where ~10k are
-needed; the sin/cos of a chain ran over a thousand times), and ``lax.optimization_barrier`` is
-removed before fusion on CPU. Passing a stage's values through a ``lax.cond`` makes them
-materialise once. Three details matter, each measured:
+consumes it, and ``lax.optimization_barrier`` is removed before fusion on CPU. Passing a stage's
+values through a ``lax.cond`` makes them materialise once. Three details matter:
 
 * the predicate must be something XLA cannot fold: a loop-carried :func:`token`, not the scan
   index (XLA knows the induction variable's range and removes the cond);
 * the two branches must differ, or JAX inlines the cond: the unused one negates twice;
 * the values pass as separate operands, not stacked into one array: under ``vmap`` a stack
-  puts the batch axis major and every later read becomes strided (2.9x slower).
+  puts the batch axis major and every later read becomes strided (slower).
 
-With these, the default XLA:CPU fusion emitters compile the batched step in ~20 s and no XLA
-flag is needed (``xla_cpu_use_fusion_emitters=False`` made no difference once the cuts were in;
-before them the default emitters took 5 minutes to compile one rollout). Measured at a batch of
-1,024 on one core, float64: 408k two-arm steps/s with the cuts, 142k with stacked cuts, 51k
-without. The cut changes no value; ``enabled = False`` switches it off, which
+With these, the default XLA:CPU fusion emitters compile the batched step and no XLA flag is
+needed. The cut changes no value; ``enabled = False`` switches it off, which
 ``tests/test_kernels.py`` uses to check that values are unchanged and that the cut survives
 XLA's simplifier.
 
@@ -25,26 +21,19 @@ backend options, read once when JAX starts its CPU backend, so the command line 
 (``cli.configure_jax`` calls :func:`use_cpu_options`), never an import.
 
 * ``xla_cpu_small_while_loop_byte_threshold=400000``. XLA:CPU's thunk runtime runs a loop body
-  kernel by kernel, dispatching each one (0.2-0.6 us a kernel measured here); a loop whose
-  estimated traffic per iteration is under this threshold (1,024 bytes by default, jaxlib
-  0.7-0.11) is compiled instead as one kernel, as the runtime before the thunks did. At 400 kB
-  the rollout of one scenario is one kernel on either engine and a batch of 4 is not: one paper
-  rollout ran 28x faster on the fast engine (1,383 -> 38,527 two-arm steps/s) and 1.6x on the
-  reference (9,065 -> 14,737), with compiles 1.6x longer, in one run
-  (``benchmarks/gradient_routes.md``). Batches stay kernel by kernel on purpose: as one kernel a
-  batch of 16 took over 3 minutes to compile and one of 1,024 over 5.
+  kernel by kernel, dispatching each one; a loop whose estimated traffic per iteration is under
+  this threshold (1,024 bytes by default, jaxlib 0.7-0.11) is compiled instead as one kernel, as
+  the runtime before the thunks did. At 400 kB the rollout of one scenario is one kernel on
+  either engine (faster per step, compiles more slowly) and a batch of 4 is not. Batches
+  stay kernel by kernel on purpose: as one kernel they compile for minutes.
 * ``xla_cpu_use_multi_output_fusion``. XLA:CPU's fusion then never duplicates work (which is
   what the cuts are for) and merges the fusions that share inputs into kernels with several
-  outputs, so the batched step reads each value once per kernel rather than once per output:
-  on jax 0.10.2 the batched fast step fell from 2,739 thunks to 870 and from 15,107 elements
-  read per batch element and step to 8,603 (B = 64), and ran 1.46x as fast in the median of
-  seven side-by-side rounds (1.03-2.02x; B = 1,024 on 2 devices; docs/PERFORMANCE.md). With
-  it the cuts only stop that merging, so :func:`cut` is the identity in a process that sets it
-  (:func:`multi_output_fusion`). It is only for the fast engine's batches: one reference
-  rollout compiled in 204 s instead of 21 and ran 4.5x slower under it, and the fast engine's
-  reverse-mode update (4 x 300 steps) ran 1.9x slower than the stored default figure, so only
-  ``jaxbiman sweep`` on the fast engine sets it (and the bench's batched fast rows, which
-  measure what such a sweep runs).
+  outputs, so the batched step reads each value once per kernel rather than once per output,
+  and runs faster. With it the cuts only stop that merging, so :func:`cut` is the identity in a
+  process that sets it (:func:`multi_output_fusion`). It is only for the fast engine's batches:
+  one reference rollout compiles and runs more slowly under it, and the fast engine's
+  reverse-mode update runs more slowly, so only ``jaxbiman sweep`` on the fast engine sets it
+  (and the bench's batched fast rows, which measure what such a sweep runs).
 """
 
 from __future__ import annotations
