@@ -324,3 +324,69 @@ def test_replicated_study_table_reports_compile_time_and_engine_beside_wall_time
     rows = method_rows(doc)
     assert rows["gradient"].endswith("| 267 | fast |")
     assert rows["cma-es"].endswith("| 69 | fast |")
+
+
+def test_a_replicated_study_runs_end_to_end_in_the_stored_study_s_format(objective):
+    """The tuning study of notebook 03 and sweeps/tune_robust.py, tiny, on this module's
+    objective: step sizes chosen on the training draw, the gradient's quality check, both
+    methods on two draws at an equal budget (the backward step's price measured on these
+    runs) and a step-rejection variant merged beside them. Its documents carry every field
+    the committed study (docs/tuning, which the notebook reads) carries, and the notebook's
+    tables and figures read them."""
+    pytest.importorskip("evosax")
+    import pathlib
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from jaxbiman import plots
+
+    draw = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3, seed=4)
+    held = {"held": {"push.amplitude": np.array([30.0, 70.0]),
+                     "push.frequency": np.array([1.0, 3.0])}}
+    steps = tuning_study.step_sizes(objective, objective.train, learning_rates=(0.05, 0.2),
+                                    sigmas=(0.3,), seeds=(0, 1), steps=2, population=4)
+    assert set(steps["gradient"]) == {0.05, 0.2} and len(steps["cma-es"][0.3]) == 2
+    assert steps["best_learning_rate"] == min(steps["gradient"], key=steps["gradient"].get)
+    check = tuning_study.gradient_check(objective, steps=(1e-3,), profile=[0.0])
+    assert check["slope_fd"][1e-3] == pytest.approx(check["slope_ad"], rel=1e-4)
+    assert check["profile_cost"][0] == pytest.approx(check["cost"], rel=1e-12)
+    main = tuning_study.replicate(objective, [objective.train, draw], held, seeds=(0,),
+                                  steps=2, learning_rate=0.2, population=4,
+                                  heldout_engine="reference")
+    timing = main["settings"]["timing"]
+    assert timing["runs"] == 2 and timing["forward_s"] > 0 and timing["backward_cost"] >= 0
+    by_method = {m: [r for r in main["runs"] if r["method"] == m] for m in ("gradient", "cma-es")}
+    assert all(len(v) == 2 for v in by_method.values())
+    for r in main["runs"]:  # each method's best gain set within the equal budget
+        assert r["budget"] <= main["settings"]["budget"] * (1 + 1e-9)
+        assert r["train_cost"] == min(r["cost_history"][: r["best_at"] + 1])
+    variant = tuning_study.replicate(objective, [objective.train], held, seeds=(0,), steps=1,
+                                     learning_rate=8.0, reject=0.0, cma=False,
+                                     backward_cost=main["settings"]["backward_cost"],
+                                     heldout_engine="reference")
+    assert {r["method"] for r in variant["runs"]} == {"gradient"}
+    (run,) = variant["runs"]  # a step far too large: the best gain set is not the last one
+    assert run["train_cost"] == min(run["cost_history"]) < run["final_cost"]
+    merged = tuning_study.merge_studies([
+        (main, {"gradient": "Adam", "cma-es": "CMA-ES"}), (variant, {"gradient": "reject"})])
+    assert [r["method"] for r in merged["runs"]].count("reject") == 1
+    assert set(merged["settings"]["parts"]) == {"Adam", "CMA-ES", "reject"}
+    stored = pathlib.Path(__file__).parents[1] / "docs" / "tuning"
+    for name, doc in (("main", main), ("steps", steps), ("gradient_check", check)):
+        committed = json.loads((stored / f"{name}.json").read_text())
+        assert set(committed) <= set(doc), name
+        if name == "main":
+            assert set(committed["settings"]) <= set(doc["settings"])
+            assert set(committed["runs"][0]) <= set(doc["runs"][0])
+            group = next(iter(committed["paper"]))
+            assert set(committed["paper"][group]) <= set(doc["paper"]["held"])
+    table = tuning_study.format_replicated(merged, "tiny")
+    assert all(m in table for m in ("Adam", "CMA-ES", "reject"))
+    agg = tuning_study.aggregate(merged)
+    assert set(agg) == {"Adam", "CMA-ES", "reject"} and "held/mean_error_mm" in agg["Adam"]
+    fig = plots.fig_tuning_runs(merged["runs"], merged["settings"]["budget"], "tiny")
+    assert len(fig.axes[0].lines) >= 5
+    first = {r["method"]: r["gains"] for r in merged["runs"] if r["draw"] == 0}
+    fig = plots.fig_gain_changes({p: get_path(objective.base, p) for p in PATHS}, first)
+    assert len(fig.axes[0].patches) == 3 * 7  # a bar per method and log-gain
