@@ -20,6 +20,9 @@ from pathlib import Path
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:  # the controller's choice reaches the workers
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxbiman-test-cache-")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# the command line's own cache (jaxbiman.cli.CACHE_DIR, read at import) is the run's, so a CLI
+# test shares programs with the rest and writes nothing into the user's home
+os.environ["JAXBIMAN_CACHE"] = os.environ["JAX_COMPILATION_CACHE_DIR"]
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

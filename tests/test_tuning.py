@@ -130,17 +130,19 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     paper, gradient and CMA-ES gains; an overlapping held-out set is one line, exit 2."""
     pytest.importorskip("evosax")
     out = tmp_path / "tune"
-    args = ["tune", "--param", "controller.kappa", "--param", "controller.task.q_force",
-            "--train", "push.amplitude=10:100,n=2", "--heldout",
-            "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "30",
-            "--compare", "cma", "--population", "2", "--engine", "reference",
+    # the module objective's set-up (gains, training draw, horizon, engine) and CMA-ES's
+    # population of test_cma_es_lowers_*: the command builds the programs those tests build
+    args = ["tune", "--param", PATHS[0], "--param", PATHS[1],
+            "--train", "push.amplitude=10:100,push.frequency=0.2:5,n=3,seed=0", "--heldout",
+            "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "60",
+            "--compare", "cma", "--population", "4", "--engine", "reference",
             "--out", str(out)]
     assert cli.main(args) == 0
     printed = json.loads(capsys.readouterr().out)
     doc = json.loads((out / "tuned.json").read_text())
-    assert set(doc["gains"]) == {"controller.kappa", "controller.task.q_force"}
+    assert set(doc["gains"]) == set(PATHS)
     saved = Scenario.from_dict(json.loads((out / "tuned_scenario.json").read_text()))
-    loaded = jb.paper_scenario("hybrid_external", n_steps=30).with_gains(out / "tuned.json")
+    loaded = jb.paper_scenario("hybrid_external", n_steps=60).with_gains(out / "tuned.json")
     for p in doc["gains"]:
         np.testing.assert_array_equal(np.asarray(get_path(loaded, p)),
                                       np.asarray(get_path(saved, p)))
