@@ -130,7 +130,7 @@ def test_control_errors_give_the_same_numbers_in_both_layouts():
         assert rel(merge(getattr(fast, name)), getattr(ref, name)) < RTOL, name
 
 
-SHORT = 150
+SHORT = 300  # control steps: the paper scenarios of test_simulation and notebook 01, shared
 
 
 def _variants():
@@ -181,10 +181,15 @@ def test_no_adaptation_drop_is_the_same_event(rollouts):
 
 
 def test_vmapped_evaluate_equals_single_reference_runs():
+    """jax.vmap of evaluate over conditions, on its default engine (under vmap: the fast
+    one), equals one reference run per condition."""
     base = jb.paper_scenario("task_space", n_steps=100)
     amps = np.array([0.0, 10.0, 40.0])
     batched, axes = sweep.batched_scenario(base, {"vibration.amplitude": amps})
-    out = jax.jit(jax.vmap(lambda s: jb.evaluate(s, engine="fast"), in_axes=(axes,)))(batched)
+    run = jax.vmap(simulate.evaluate, in_axes=(axes,))
+    with jax.disable_jit():  # traced as the fast engine: its fusion cuts are there
+        assert " cond[" in str(jax.make_jaxpr(run)(batched))
+    out = run(batched)
     for i, a in enumerate(amps):
         ref = jb.evaluate(base.replace(vibration__amplitude=float(a)), engine="reference")
         for key in ref.keys():

@@ -88,19 +88,6 @@ def test_physics_substeps_change_the_result_and_converge():
     assert np.all(d14 < 0.05 * np.abs(err[1]))
 
 
-def test_vmap_over_conditions_matches_single_runs():
-    base = paper_scenario("task_space", n_steps=100)
-    amps = jnp.array([0.0, 5.0, 10.0])
-    batched = base.replace(vibration__amplitude=amps)
-    axes = jax.tree_util.tree_map(lambda _: None, base)
-    axes = dataclasses.replace(axes, vibration=dataclasses.replace(axes.vibration, amplitude=0))
-    out = jax.vmap(simulate.evaluate, in_axes=(axes,))(batched)
-    for i, a in enumerate(np.asarray(amps)):
-        single = simulate.evaluate(base.replace(vibration__amplitude=float(a)))
-        np.testing.assert_allclose(out.rms_tracking_error[i], single.rms_tracking_error,
-                                   rtol=1e-10)
-
-
 def test_gradient_through_rollout_matches_finite_differences():
     base = paper_scenario("hybrid_external", n_steps=150)
 
