@@ -55,7 +55,7 @@ import jaxbiman as jb  # noqa: E402
 from jaxbiman import simulate, sweep, tuning  # noqa: E402
 from jaxbiman.bench.config import QUICK  # noqa: E402
 from jaxbiman.bench.sections import ROBUST_PATHS, batch_subprocess  # noqa: E402
-from jaxbiman.bench.timing import compile_timed, cpu_model, memory  # noqa: E402
+from jaxbiman.bench.timing import compile_timed, cpu_model, memory, source  # noqa: E402
 from jaxbiman.kernels.step import STAGES  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -649,6 +649,7 @@ def main(argv=None):
         ".json").exists() else {}
     doc["machine"] = (f"{cpu_model()}, {os.cpu_count()} cores, {jax.device_count()} XLA "
                       f"device(s), jax {jax.__version__}, {time.strftime('%Y-%m-%d')}")
+    doc["source"] = source()  # the commit measured, and whether its tree was dirty
     settings = doc.setdefault("settings", {})
     for part in ("thunks", "batched", "engines", "compile_options", "forward_mode"):
         if part in doc:  # a file written before the settings were keyed

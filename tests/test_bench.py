@@ -5,6 +5,7 @@ gracefully without Pinocchio."""
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 
 import jax
 import numpy as np
@@ -79,3 +80,25 @@ def test_robust_update_section_reports_checkpoint_memory():
         assert cut["temp_size_in_bytes"] < plain["temp_size_in_bytes"]
     text = bench.format_table({"mode": "quick", "environment": bench.environment(), "robust": r})
     assert "plain reverse mode (compiled only)" in text and "not run" in text
+
+
+def test_environment_names_the_commit_measured_and_whether_it_was_dirty(tmp_path, monkeypatch):
+    """Each bench JSON's environment ties its figures to the code: the checkout's HEAD and
+    whether tracked files differed from it; outside a checkout both are None."""
+    import subprocess
+
+    from jaxbiman.bench import timing
+
+    env = bench.environment()
+    root = pathlib.Path(timing.__file__).resolve().parents[2]
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                          text=True)
+    if head.returncode != 0:
+        assert env["commit"] is None and env["dirty"] is None
+        return
+    assert env["commit"] == head.stdout.strip() and isinstance(env["dirty"], bool)
+    # a copy of the package outside any checkout: nothing to name
+    copy = tmp_path / "pkg" / "jaxbiman" / "bench"
+    copy.mkdir(parents=True)
+    monkeypatch.setattr(timing, "__file__", str(copy / "timing.py"))
+    assert timing.source() == {"commit": None, "dirty": None}

@@ -6,8 +6,10 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +18,7 @@ import numpy as np
 from .mujoco_adapter import import_mujoco
 from .pin_adapter import import_pinocchio
 
-__all__ = ["block", "timeit", "compile_timed", "memory", "environment", "cpu_model"]
+__all__ = ["block", "timeit", "compile_timed", "memory", "environment", "cpu_model", "source"]
 
 def block(x):
     return jax.block_until_ready(x)
@@ -59,8 +61,28 @@ def memory(compiled) -> dict | None:
     return out
 
 
+def source() -> dict:
+    """The code the numbers were measured on: ``commit`` (the checkout's HEAD) and ``dirty``
+    (whether tracked files differed from it); both None where jaxbiman is not run from a git
+    checkout (an installed wheel)."""
+    root = Path(__file__).resolve().parents[2]
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                              timeout=30, check=True).stdout.strip()
+
+    try:
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != root:
+            return {"commit": None, "dirty": None}
+        return {"commit": git("rev-parse", "HEAD"),
+                "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
 def environment() -> dict:
-    """What the numbers were measured on."""
+    """What the numbers were measured on: the machine, the versions, XLA's flags, the time and
+    the code (:func:`source`)."""
     try:
         affinity = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -89,6 +111,7 @@ def environment() -> dict:
         "pinocchio": getattr(pin, "__version__", None) if pin else None,
         "mujoco": getattr(mj, "__version__", None) if mj else None,
         "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **source(),
     }
 
 
