@@ -43,6 +43,8 @@ _by_test: dict = defaultdict(lambda: [0, 0.0, 0.0])
 _by_program: dict = defaultdict(lambda: [0, 0.0])
 # per test: [program name, XLA seconds] of each compile of a second or more
 _big: dict = defaultdict(list)
+# per test module: seconds of its tests' set-up, call and tear-down (as --durations counts)
+_by_module: dict = defaultdict(float)
 
 
 def _listen(event, duration, **kwargs):
@@ -72,8 +74,14 @@ def pytest_runtest_protocol(item, nextitem):
     _current["test"] = "(between tests)"
 
 
+def pytest_runtest_logreport(report):
+    """Each test's phases by module (in the controller only, which sees every worker's)."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        _by_module[report.nodeid.split("::")[0]] += report.duration
+
+
 def _budget() -> dict:
-    return {"tests": {k: list(v) for k, v in _by_test.items()},
+    return {"modules": dict(_by_module), "tests": {k: list(v) for k, v in _by_test.items()},
             "programs": {k: list(v) for k, v in _by_program.items()},
             "big_compiles": dict(_big)}
 
@@ -110,6 +118,9 @@ def pytest_terminal_summary(terminalreporter, config):
     trace = sum(r[2] for r in _by_test.values())
     tr.write_sep("=", f"compile budget: {n} XLA compiles, {xla:.0f} s of XLA, {trace:.0f} s of "
                       f"tracing and lowering (this process and its workers, not subprocesses)")
+    tr.write_line("test modules by time (s, set-up + call + tear-down, all workers):")
+    for name, secs in sorted(_by_module.items(), key=lambda kv: -kv[1]):
+        tr.write_line(f"  {secs:7.1f}  {name}")
     tr.write_line("tests by compile time (XLA + trace, s; compiles):")
     for name, (k, x, t) in sorted(_by_test.items(), key=lambda kv: -kv[1][1] - kv[1][2])[:15]:
         tr.write_line(f"  {x + t:7.1f}  {k:4d}  {name}")
