@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from bases import hardware_base
 
 import jaxbiman as jb
 from jaxbiman import control, robot, simulate, sweep
@@ -157,6 +158,11 @@ def rollouts():
     return res
 
 
+# the tests of the rollouts fixture run on one worker, so that it is built once
+ROLLOUTS = pytest.mark.xdist_group("kernel-rollouts")
+
+
+@ROLLOUTS
 @pytest.mark.parametrize("name", list(jb.PAPER_SCENARIOS) + ["options"])
 def test_fast_rollout_equals_reference(rollouts, name):
     (log_f, fin_f), (log_r, fin_r) = rollouts[name]["fast"], rollouts[name]["reference"]
@@ -173,6 +179,7 @@ def test_fast_rollout_equals_reference(rollouts, name):
                                    atol=1e-12)
 
 
+@ROLLOUTS
 def test_no_adaptation_drop_is_the_same_event(rollouts):
     (_, fin_f), (_, fin_r) = rollouts["no_adaptation"]["fast"], rollouts["no_adaptation"][
         "reference"]
@@ -186,10 +193,11 @@ def test_vmapped_evaluate_equals_single_reference_runs():
     base = jb.paper_scenario("task_space", n_steps=100)
     amps = np.array([0.0, 10.0, 40.0])
     batched, axes = sweep.batched_scenario(base, {"vibration.amplitude": amps})
-    run = jax.vmap(simulate.evaluate, in_axes=(axes,))
+    short = [dataclasses.replace(t, n_steps=2) for t in (batched, axes)]
     with jax.disable_jit():  # traced as the fast engine: its fusion cuts are there
-        assert " cond[" in str(jax.make_jaxpr(run)(batched))
-    out = run(batched)
+        trace = jax.make_jaxpr(jax.vmap(simulate.evaluate, in_axes=(short[1],)))(short[0])
+    assert " cond[" in str(trace)
+    out = jax.vmap(simulate.evaluate, in_axes=(axes,))(batched)
     for i, a in enumerate(amps):
         ref = jb.evaluate(base.replace(vibration__amplitude=float(a)), engine="reference")
         for key in ref.keys():
@@ -274,19 +282,7 @@ def _paper_base():
 
 
 def _hardware_base():
-    """Every hardware model on, set so that each of its leaves acts within 40 steps: the
-    velocity by filtered differences, a smooth saturation (a finite limit always acts), a
-    rate limit that binds, and random disturbances that start at once."""
-    base = _paper_base()
-    return base.replace(
-        sensors=jb.Sensors(counts_per_rev=4096.0, noise_q=1e-4, noise_qd=1e-3,
-                           velocity_cutoff=200.0, seed=3, velocity="difference"),
-        actuators=jb.Actuators(delay=0.0015, lag=jnp.full(6, 0.002),
-                               rate_limit=jnp.full(6, 200.0), torque_limit=jnp.full(6, 60.0),
-                               saturation="smooth"),
-        vibration=jb.RandomVibration(rms=8.0, f_low=30.0, f_high=90.0, seed=5),
-        push=jb.RandomPush(amplitude_low=20.0, amplitude_high=80.0, onset_low=0.0,
-                           onset_high=0.01, seed=7))
+    return hardware_base(LEAF_STEPS)
 
 
 #: the hardware base has no further idle leaf: its new leaves all move the log.

@@ -1,6 +1,8 @@
 """Property test: random scenarios over wide ranges of every numeric field, valid and
 invalid. Each one either fails validation with a ValueError naming the field, or evaluates to a
-finite Summary with a finite gradient of the default tuning cost.
+finite Summary with a finite gradient of the default tuning cost. Three bases: the paper's
+hybrid controller, the same with every hardware model and both random disturbances on, and the
+7-joint Panda (a redundant arm).
 
 A few dozen seeded examples run in the suite (one compile, then milliseconds each); set
 ``JAXBIMAN_PROPERTY_EXAMPLES=2000`` (and another ``JAXBIMAN_PROPERTY_SEED``) for a soak.
@@ -13,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from bases import hardware_base
 
 from jaxbiman import simulate, tuning
 from jaxbiman.scenarios import SCALAR_FIELDS, get_path, paper_scenario, set_path, validate
@@ -34,13 +37,33 @@ FIELDS = {
     "controller.margin": None, "controller.task.q_stiffness": None,
     "controller.task.q_damping": None, "controller.joint.q_force": None,
 }
+#: the hardware models' and random disturbances' fields, on the hardware base
+HARDWARE_FIELDS = {
+    "hand_distance": 0.48, "control_dt": 1e-3, "ball.mass": 1.0, "ball.stiffness": 1000.0,
+    "controller.kappa": 1.0, "controller.margin": None,
+    "sensors.counts_per_rev": 4096.0, "sensors.noise_q": 1e-4, "sensors.noise_qd": 1e-3,
+    "sensors.velocity_cutoff": 200.0, "actuators.delay": 0.0015, "actuators.lag": None,
+    "actuators.rate_limit": None, "actuators.torque_limit": None,
+    "vibration.rms": 8.0, "vibration.f_low": 30.0, "vibration.f_high": 90.0,
+    "push.amplitude_low": 20.0, "push.amplitude_high": 80.0, "push.onset_low": 0.005,
+    "push.onset_high": 0.01, "push.frequency": 1.0,
+}
+#: a 7-joint arm: the paper's fields and the redundancy resolution's
+PANDA_FIELDS = {**FIELDS, "redundancy.gain": 1.0, "redundancy.damping": 0.01}
+BASES = {
+    "paper": (lambda: paper_scenario("hybrid_external", n_steps=STEPS), FIELDS),
+    "hardware": (lambda: hardware_base(STEPS), HARDWARE_FIELDS),
+    "panda": (lambda: paper_scenario("hybrid_external", arm="panda", n_steps=STEPS),
+              PANDA_FIELDS),
+}
 
 
-def draw(rng, base):
-    """A few fields changed at random: mostly near their typical value, sometimes far off."""
+def draw(rng, base, fields):
+    """A few ``fields`` changed at random: mostly near their typical value, sometimes far
+    off."""
     changes = {}
-    for path in rng.choice(list(FIELDS), size=rng.integers(1, 5), replace=False):
-        typical = FIELDS[path]
+    for path in rng.choice(list(fields), size=rng.integers(1, 5), replace=False):
+        typical = fields[path]
         kind = rng.random()
         if kind < 0.5:
             scale = np.exp(rng.normal(0.0, 0.7))  # near the paper's value
@@ -69,14 +92,16 @@ def engine():
     return jax.jit(jax.value_and_grad(cost, has_aux=True))
 
 
-def test_random_scenarios_fail_validation_or_run_finite(engine):
+@pytest.mark.parametrize("name", list(BASES))
+def test_random_scenarios_fail_validation_or_run_finite(engine, name):
     rng = np.random.default_rng(SEED)
-    base = paper_scenario("hybrid_external", n_steps=STEPS)
-    fields = set(FIELDS) | set(SCALAR_FIELDS)
+    make, drawn = BASES[name]
+    base = make()
+    fields = set(drawn) | set(SCALAR_FIELDS)
     outcome = {"rejected": 0, "ran": 0, "failed_runs": 0}
     ran = []
     for example in range(EXAMPLES):
-        changes = draw(rng, base)
+        changes = draw(rng, base, drawn)
         try:
             sc = base.replace(n_steps=STEPS, **{k.replace(".", "__"): v
                                                 for k, v in changes.items()})
@@ -87,19 +112,24 @@ def test_random_scenarios_fail_validation_or_run_finite(engine):
             outcome["rejected"] += 1
             continue
         horizon = STEPS * float(sc.control_dt)
+        sc = jax.tree_util.tree_map(np.asarray, sc)  # one leaf type whatever was drawn: one compile
         (value, summary), grad = engine(jnp.log(sc.controller.margin), sc, horizon)
         done = bool(summary.completed)
-        for name, x in vars(summary).items():
+        for field, x in vars(summary).items():
             x = np.asarray(x)
-            if name == "failure_time_s":  # nan exactly when the run completed
+            if field == "failure_time_s":  # nan exactly when the run completed
                 assert np.isnan(x) == done, (example, changes, summary)
             else:
-                assert np.all(np.isfinite(x)), (example, name, changes, summary)
+                assert np.all(np.isfinite(x)), (example, field, changes, summary)
         assert np.isfinite(float(value)), (example, changes)
         assert np.all(np.isfinite(np.asarray(grad))), (example, changes, grad)
         ran.append((sc, summary))
         outcome["ran"] += 1
         outcome["failed_runs"] += int(not bool(summary.completed))
+    print(f"property test, {name} base: {EXAMPLES} random scenarios: {outcome}")
+    assert outcome["rejected"] > 0 and outcome["ran"] > 0  # both branches were exercised
+    if name != "paper":
+        return  # the fast engine on these bases: test_kernels' hardware leaves, test_urdf's Panda
     # the same scenarios as one batch through the fast engine (the one sweeps use)
     batch = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *[sc for sc, _ in ran])
     fast = jax.jit(jax.vmap(lambda sc: simulate.evaluate(sc, engine="fast")))(batch)
@@ -107,5 +137,3 @@ def test_random_scenarios_fail_validation_or_run_finite(engine):
         assert bool(fast.completed[i]) == bool(ref.completed), i
         np.testing.assert_allclose(fast.rms_tracking_error[i], ref.rms_tracking_error,
                                    rtol=1e-6, atol=1e-9, err_msg=str(i))
-    print(f"property test: {EXAMPLES} random scenarios: {outcome}")
-    assert outcome["rejected"] > 0 and outcome["ran"] > 0  # both branches were exercised
