@@ -61,14 +61,6 @@ PARAMETERS = [
     (r"to 1e-10\b", "the tolerance the Pinocchio check asserts"),
 ]
 
-# Not yet backed: README.md's paragraph on running the tests gives the measured time of one
-# fresh-clone run of .ci/run, which no committed data file records. Its numbers are listed
-# here, by the paragraph's first words, until a committed file holds them and the paragraph
-# names it; nothing else may be added here.
-UNSOURCED_TEST_TIMES = {
-    "**Tests** (the same line CI runs": {"30", "46", "29", "23"},   # 30 min 46 s, 29 min 23 s
-}
-
 _FENCE = re.compile(r"^\s*```")
 _TABLE_RULE = re.compile(r"^\s*\|[\s:|-]+\|\s*$")
 _LIST_ITEM = re.compile(r"^\s*(?:[*+-]|\d+\.)\s+")
@@ -324,7 +316,7 @@ def _headline_table(text: str) -> str:
 
 def test_readme_numbers_are_in_the_files_it_names():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    problems = unbacked("README.md", text, exempt=UNSOURCED_TEST_TIMES)
+    problems = unbacked("README.md", text)
     assert not problems, (
         f"{len(problems)} number(s) in README.md are in no committed data file named beside "
         "them; link the file that holds each, or take the value from one:\n"
