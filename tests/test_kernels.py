@@ -386,3 +386,44 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkey
     here = simulate.evaluate(jb.paper_scenario("task_space", n_steps=300))
     np.testing.assert_allclose(there["error"], np.asarray(here.rms_tracking_error), rtol=1e-12)
     np.testing.assert_allclose(there["effort"], np.asarray(here.effort), rtol=1e-12)
+
+
+def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
+    """Under XLA:CPU's multi-output fusion (``use_cpu_options(True)``, what the command line
+    turns on for sweeps on the fast engine), set in a fresh process before JAX starts, the fast
+    engine's batch traces no fusion cut and gives this process's values (default options, the
+    cuts in) to 1e-12: the vmapped evaluate of test_vmapped_evaluate_equals_single_reference_runs,
+    whose program this process has compiled already."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, jax\n"
+        "from jaxbiman.kernels import xla\n"
+        "assert xla.use_cpu_options(True) and xla.multi_output_fusion()\n"
+        "jax.config.update('jax_enable_x64', True)\n"
+        "import numpy as np, jaxbiman as jb\n"
+        "from jaxbiman import simulate, sweep\n"
+        "base = jb.paper_scenario('task_space', n_steps=100)\n"
+        "batched, axes = sweep.batched_scenario(base, {'vibration.amplitude':\n"
+        "                                              np.array([0.0, 10.0, 40.0])})\n"
+        "run = jax.vmap(simulate.evaluate, in_axes=(axes,))\n"
+        "s = run(batched)\n"
+        "print('JSON' + json.dumps({'cuts': str(jax.make_jaxpr(run)(batched)).count(' cond['),\n"
+        "    'error': np.asarray(s.rms_tracking_error).tolist(),\n"
+        "    'effort': np.asarray(s.effort).tolist()}))\n")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=900)
+    line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
+    assert line, res.stderr[-2000:]
+    there = json.loads(line[4:])
+    assert there["cuts"] == 0  # multi-output fusion duplicates nothing: no cut is needed
+    base = jb.paper_scenario("task_space", n_steps=100)
+    batched, axes = sweep.batched_scenario(base, {"vibration.amplitude":
+                                                  np.array([0.0, 10.0, 40.0])})
+    here = jax.vmap(simulate.evaluate, in_axes=(axes,))(batched)
+    np.testing.assert_allclose(there["error"], np.asarray(here.rms_tracking_error), rtol=1e-12)
+    np.testing.assert_allclose(there["effort"], np.asarray(here.effort), rtol=1e-12)

@@ -691,21 +691,3 @@ def test_robust_cost_has_a_gradient_before_and_after_a_drop():
     with pytest.raises(ValueError, match="cvar"):
         tuning.batch_cost(costs, cvar=0.0)
 
-
-def test_robust_tuning_lowers_the_batch_cost_and_reports_held_out():
-    import jaxbiman as jb
-
-    base = paper_scenario("hybrid_external", n_steps=100)
-    train = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3,
-                      seed=0)
-    res = tuning.tune_robust(base, ["controller.margin"], train, steps=2, learning_rate=0.1,
-                             cvar=0.67)
-    assert res.cost[-1] < res.cost[0] and np.all(np.isfinite(res.cost))
-    held = jb.sample({"push.amplitude": (50.0, 150.0), "push.frequency": (0.2, 8.0)}, 3,
-                     seed=1)
-    table = tuning.heldout_table({"paper": base, "tuned": res.scenario}, held)
-    for row in table.values():
-        assert row["conditions"] == 3 and 0.0 <= row["success_rate"] <= 1.0
-    with pytest.raises(ValueError, match="same number of values"):
-        tuning.tune_robust(base, ["controller.margin"], {"push.amplitude": [1.0, 2.0],
-                                                         "push.frequency": [1.0]})

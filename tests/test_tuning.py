@@ -25,8 +25,9 @@ def objective():
     train = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 3,
                       seed=0)
     # the reference engine: it compiles these short gradients in seconds (test_kernels checks
-    # that the engines agree, test_auto_engine_* which one "auto" takes)
-    return tuning.RobustObjective(base, PATHS, train, engine="reference")
+    # that the engines agree, test_auto_engine_* which one "auto" takes); cvar 0.5: the mean
+    # of the worst two of the three conditions, so every gradient here runs through top_k
+    return tuning.RobustObjective(base, PATHS, train, cvar=0.5, engine="reference")
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +139,7 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     args = ["tune", "--param", PATHS[0], "--param", PATHS[1],
             "--train", "push.amplitude=10:100,push.frequency=0.2:5,n=3,seed=0", "--heldout",
             "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "60",
-            "--compare", "cma", "--population", "4", "--engine", "reference",
+            "--compare", "cma", "--population", "4", "--engine", "reference", "--cvar", "0.5",
             "--out", str(out)]
     assert cli.main(args) == 0
     printed = json.loads(capsys.readouterr().out)
@@ -205,7 +206,7 @@ def test_batched_runs_equal_separate_runs(objective):
     assert not np.allclose(starts["controller.kappa"][0], starts["controller.kappa"][1])
     for r, lr in enumerate((0.05, 0.2)):
         obj = tuning.RobustObjective(objective.base, PATHS, {p: v[r] for p, v in trains.items()},
-                                     engine="reference")
+                                     cvar=objective.cvar, engine="reference")
         alone = tuning.descend_runs(obj, steps=2, learning_rates=[lr],
                                     starts={p: v[r:r + 1] for p, v in starts.items()})[0]
         np.testing.assert_allclose(runs[r].cost, alone.cost, rtol=1e-10)
@@ -225,7 +226,7 @@ def test_cma_es_tells_what_it_evaluated_and_caps_its_step(objective, cost_fn):
     bounds = {p: (np.asarray(get_path(base, p)) / 1.5, np.asarray(get_path(base, p)) * 1.5)
               for p in PATHS}
     boxed = tuning.RobustObjective(base, PATHS, objective.train, bounds=bounds,
-                                   engine="reference")
+                                   cvar=objective.cvar, engine="reference")
     runs = cmaes.tune_cma_runs(boxed, generations=3, population=4, sigmas=[2.0, 2.0],
                                seeds=[0, 1])
     cap = 2 * np.log(1.5) / 4
@@ -395,3 +396,26 @@ def test_a_replicated_study_runs_end_to_end_in_the_stored_study_s_format(objecti
     first = {r["method"]: r["gains"] for r in merged["runs"] if r["draw"] == 0}
     fig = plots.fig_gain_changes({p: get_path(objective.base, p) for p in PATHS}, first)
     assert len(fig.axes[0].patches) == 3 * 7  # a bar per method and log-gain
+
+
+def test_robust_tuning_lowers_the_worst_conditions_cost_and_reports_held_out(objective):
+    """tune_robust on the module objective's set-up (its gains, training draw and cvar: the
+    worst two of three conditions): the batch cost falls; the held-out table reports every
+    gain set on every condition; training values of unequal lengths are refused by name."""
+    base, train = objective.base, objective.train
+    res = tuning.tune_robust(base, PATHS, train, steps=2, learning_rate=0.1, cvar=0.5)
+    assert res.cost[-1] < res.cost[0] and np.all(np.isfinite(res.cost))
+    assert res.engine == "reference"  # "auto" at this size
+    from jaxbiman import simulate
+
+    alone = [base.replace(push__amplitude=a, push__frequency=f)
+             for a, f in zip(train["push.amplitude"], train["push.frequency"], strict=True)]
+    costs = [float(tuning.robust_cost(simulate.evaluate(sc, engine="reference"), sc))
+             for sc in alone]
+    assert res.cost[0] == pytest.approx(np.mean(sorted(costs)[1:]), rel=1e-10)  # worst two
+    held = {"push.amplitude": np.array([30.0, 70.0]), "push.frequency": np.array([1.0, 3.0])}
+    table = tuning.heldout_table({"paper": base, "tuned": res.scenario}, held, engine="reference")
+    for row in table.values():
+        assert row["conditions"] == 2 and 0.0 <= row["success_rate"] <= 1.0
+    with pytest.raises(ValueError, match="same number of values"):
+        tuning.tune_robust(base, PATHS, {"push.amplitude": [1.0, 2.0], "push.frequency": [1.0]})
