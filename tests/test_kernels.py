@@ -335,6 +335,22 @@ def _conditionals(sc) -> int:
         return str(jax.make_jaxpr(lambda s: jb.evaluate(s, engine="fast"))(sc)).count(" cond[")
 
 
+def _in_a_fresh_process(code: str) -> dict:
+    """Run ``code`` in a new Python process without this one's XLA_FLAGS (so the options it
+    sets are the ones JAX starts with) and return what it printed as ``JSON{...}``."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=900)
+    line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
+    assert line, res.stderr[-2000:]
+    return json.loads(line[4:])
+
+
 def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkeypatch):
     """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a rollout
     compiles as one kernel (XLA:CPU's small call) on the reference engine and gives this
@@ -342,10 +358,7 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkey
     the default options and none under multi-output fusion; a user's own backend options are
     kept. The subprocess compiles the reference program that test_simulation's substeps test
     compiles in this process (task_space, 300 steps)."""
-    import json
     import os
-    import subprocess
-    import sys
 
     user = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
     assert xla.with_cpu_options(user) == user
@@ -376,12 +389,7 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkey
         "print('JSON' + json.dumps({'one_kernel': 'xla_cpu_small_call' in c.as_text(),\n"
         "    'error': np.asarray(s.rms_tracking_error).tolist(),\n"
         "    'effort': np.asarray(s.effort).tolist()}))\n")
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=900)
-    line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
-    assert line, res.stderr[-2000:]
-    there = json.loads(line[4:])
+    there = _in_a_fresh_process(code)
     assert there["one_kernel"]
     here = simulate.evaluate(jb.paper_scenario("task_space", n_steps=300))
     np.testing.assert_allclose(there["error"], np.asarray(here.rms_tracking_error), rtol=1e-12)
@@ -394,10 +402,6 @@ def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
     engine's batch traces no fusion cut and gives this process's values (default options, the
     cuts in) to 1e-12: the vmapped evaluate of test_vmapped_evaluate_equals_single_reference_runs,
     whose program this process has compiled already."""
-    import json
-    import os
-    import subprocess
-    import sys
 
     code = (
         "import json, jax\n"
@@ -414,12 +418,7 @@ def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
         "print('JSON' + json.dumps({'cuts': str(jax.make_jaxpr(run)(batched)).count(' cond['),\n"
         "    'error': np.asarray(s.rms_tracking_error).tolist(),\n"
         "    'effort': np.asarray(s.effort).tolist()}))\n")
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=900)
-    line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
-    assert line, res.stderr[-2000:]
-    there = json.loads(line[4:])
+    there = _in_a_fresh_process(code)
     assert there["cuts"] == 0  # multi-output fusion duplicates nothing: no cut is needed
     base = jb.paper_scenario("task_space", n_steps=100)
     batched, axes = sweep.batched_scenario(base, {"vibration.amplitude":
