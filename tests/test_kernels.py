@@ -193,10 +193,9 @@ def test_vmapped_evaluate_equals_single_reference_runs():
     base = jb.paper_scenario("task_space", n_steps=100)
     amps = np.array([0.0, 10.0, 40.0])
     batched, axes = sweep.batched_scenario(base, {"vibration.amplitude": amps})
-    short = [dataclasses.replace(t, n_steps=2) for t in (batched, axes)]
-    with jax.disable_jit():  # traced as the fast engine: its fusion cuts are there
-        trace = jax.make_jaxpr(jax.vmap(simulate.evaluate, in_axes=(short[1],)))(short[0])
-    assert " cond[" in str(trace)
+    short, short_axes = (dataclasses.replace(t, n_steps=2) for t in (batched, axes))
+    # traced as the fast engine: its fusion cuts are there
+    assert _conditionals(short, jax.vmap(simulate.evaluate, in_axes=(short_axes,))) > 0
     out = jax.vmap(simulate.evaluate, in_axes=(axes,))(batched)
     for i, a in enumerate(amps):
         ref = jb.evaluate(base.replace(vibration__amplitude=float(a)), engine="reference")
@@ -328,11 +327,13 @@ def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
     assert idle == IDLE_LEAVES
 
 
-def _conditionals(sc) -> int:
-    """The fusion cuts (``cond`` equations) in the fast engine's traced evaluation of ``sc``,
-    traced afresh (under ``disable_jit`` no jit cache answers for the flags read at trace)."""
+def _conditionals(sc, run=None) -> int:
+    """The fusion cuts (``cond`` equations) in ``run(sc)`` (default: the fast engine's
+    evaluation), traced afresh: a new function each call, under ``disable_jit``, so that no
+    trace cache answers for the flags read at trace."""
+    run = run or (lambda s: jb.evaluate(s, engine="fast"))
     with jax.disable_jit():
-        return str(jax.make_jaxpr(lambda s: jb.evaluate(s, engine="fast"))(sc)).count(" cond[")
+        return str(jax.make_jaxpr(run)(sc)).count(" cond[")
 
 
 def _in_a_fresh_process(code: str) -> dict:
@@ -402,7 +403,6 @@ def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
     engine's batch traces no fusion cut and gives this process's values (default options, the
     cuts in) to 1e-12: the vmapped evaluate of test_vmapped_evaluate_equals_single_reference_runs,
     whose program this process has compiled already."""
-
     code = (
         "import json, jax\n"
         "from jaxbiman.kernels import xla\n"
