@@ -194,10 +194,29 @@ def _heat(ax, ux, uy, img, done, label, cmap="viridis", norm=None):
     ax.set_xticks(np.arange(len(ux)), [f"{v:g}" for v in ux], rotation=90, fontsize=7)
     ax.set_yticks(np.arange(len(uy)), [f"{v:g}" for v in uy], fontsize=7)
     fy, fx = np.nonzero(~done)
-    ax.plot(fx, fy, "rx", ms=7)
+    ax.plot(fx, fy, "rx", ms=7, label="failed")
     if done.any() and (~done).any():  # the success boundary between the cell centres
         ax.contour(np.arange(len(ux)), np.arange(len(uy)), done.astype(float), levels=[0.5],
                    colors="k", linewidths=1.5)
+        ax.plot([], [], "-", color="k", lw=1.5, label="grid's success boundary")
+    if (~done).any():
+        _legend(ax)
+
+
+def _legend(ax, outside=False):
+    """The legend of every labelled line and patch of ``ax``, kept in place when redrawn."""
+    handles, labels = ax.get_legend_handles_labels()
+    old = ax.get_legend()
+    if old is not None:  # a categorical map's patches are not artists of the axes
+        handles = list(old.legend_handles) + handles
+        labels = [t.get_text() for t in old.get_texts()] + labels
+        old.remove()
+    seen = dict(zip(labels, handles, strict=True))
+    if outside:
+        ax.legend(seen.values(), seen.keys(), fontsize=7, loc="upper left",
+                  bbox_to_anchor=(1.0, 1.0), frameon=False)
+    else:
+        ax.legend(seen.values(), seen.keys(), fontsize=6, loc="lower left", framealpha=0.85)
 
 
 def fig_sweep(result: dict, x: str, y: str | None = None, metric: str = "rms_tracking_error"):
@@ -261,9 +280,10 @@ def _success(ax, ux, uy, codes, names, colours):
               loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)
 
 
-def _overlay(ax, ux, uy, traced, x, y):
+def _overlay(ax, ux, uy, traced, x, y, outside=False):
     """A traced boundary (``along`` = x, one ``across`` axis = y) on a map drawn on the grid's
-    index positions: the critical values interpolated between the cells' centres."""
+    index positions: the critical values interpolated between the cells' centres; added to the
+    legend (``outside``: a success map's, beside the axes)."""
     if traced.along != x or list(traced.conditions) != [y]:
         raise ValueError(f"fig_sweep_maps: a boundary traced along {traced.along!r} across "
                          f"{list(traced.conditions)} cannot be drawn on the {x!r} x {y!r} map")
@@ -271,6 +291,7 @@ def _overlay(ax, ux, uy, traced, x, y):
     ys = np.interp(traced.conditions[y][found], uy, np.arange(len(uy)))
     xs = np.interp(traced.critical[found], ux, np.arange(len(ux)))
     ax.plot(xs, ys, "--o", color="w", mec="k", ms=4, lw=1.5, label="traced boundary")
+    _legend(ax, outside=outside)
 
 
 def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS, boundaries=None):
@@ -312,7 +333,7 @@ def fig_sweep_maps(results: dict, x: str, y: str, metrics=MAP_METRICS, boundarie
                                  fontsize=9)
             _grid_axes(axes[r, 0], x, y)
             if boundaries and label in boundaries:
-                _overlay(axes[r, 0], ux, uy, boundaries[label], x, y)
+                _overlay(axes[r, 0], ux, uy, boundaries[label], x, y, outside=True)
         for k, (metric, name, comps) in enumerate(metrics):
             ax = axes[r, first + k]
             if not done.any():  # nothing completed: when it failed, then nothing else
@@ -408,10 +429,10 @@ def fig_pareto(rows: list):
 
 
 def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = ""):
-    """Best training cost so far against budget for the runs of
-    :func:`jaxbiman.tuning_study.replicate` (its ``runs`` list): one thin line per run, the
-    mean over each method's runs bold (gradient descent's single iterates dotted, faint); a
-    dotted line marks ``equal_budget``."""
+    """Training cost against budget for the runs of :func:`jaxbiman.tuning_study.replicate`
+    (its ``runs`` list): per run a thin line of the best cost so far (and, where it differs,
+    the current iterate's cost dotted, faint), the mean over each method's runs of the best so
+    far bold; a sparse dotted line marks ``equal_budget``. Each line kind is in the legend."""
     fig, ax = plt.subplots(figsize=(6, 3.8), constrained_layout=True)
     methods = list(dict.fromkeys(r["method"] for r in runs))
     for k, method in enumerate(methods):
@@ -424,10 +445,14 @@ def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = 
                         alpha=0.3)
         ax.plot(mine[0]["budget_history"], np.mean(best, axis=0), "-o", color=f"C{k}", ms=3,
                 lw=2, label=f"{method} (mean of {len(mine)} runs)")
+    ax.plot([], [], "-", color="0.4", lw=0.7, label="one run: best so far")
+    if any(not np.array_equal(np.minimum.accumulate(r["cost_history"]), r["cost_history"])
+           for r in runs):
+        ax.plot([], [], ":", color="0.4", lw=0.6, label="one run: current iterate")
     if equal_budget is not None:
-        ax.axvline(equal_budget, color="k", ls=":", lw=1, label="equal budget")
+        ax.axvline(equal_budget, color="k", ls=(0, (1, 3)), lw=1, label="equal budget")
     ax.set_xlabel("budget (forward-step equivalents)")
-    ax.set_ylabel("best training cost so far (≈ mm)")
+    ax.set_ylabel("training cost (≈ mm)")
     ax.set_yscale("log")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
@@ -486,8 +511,12 @@ def fig_boundary(traced: dict, gridded: dict | None = None):
             ax.plot(xs[found], b.critical[found], "-o", color=colour, ms=4,
                     label=f"{label} (traced, {int(b.rollouts.sum())} rollouts)")
             up, down = b.status == "above", b.status == "below"
-            ax.plot(xs[up], b.holds[up], "^", color=colour, ms=7, mfc="none")
-            ax.plot(xs[down], b.fails[down], "v", color=colour, ms=7, mfc="none")
+            if up.any():
+                ax.plot(xs[up], b.holds[up], "^", color=colour, ms=7, mfc="none",
+                        label=f"{label}: holds at the bracket's top")
+            if down.any():
+                ax.plot(xs[down], b.fails[down], "v", color=colour, ms=7, mfc="none",
+                        label=f"{label}: fails at the bracket's bottom")
         if across and np.all(first.conditions[across] > 0) and np.ptp(
                 np.log10(first.conditions[across])) > 1:
             ax.set_xscale("log")
@@ -495,7 +524,8 @@ def fig_boundary(traced: dict, gridded: dict | None = None):
         ax.set_ylabel(f"critical {axis_label(first.along)}")
         ax.set_title(title, fontsize=9)
 
-    draw(axes[0, 0], "traced (^: holds at the bracket's top)")
+    draw(axes[0, 0], "traced")
+    axes[0, 0].legend(fontsize=7)
     if gridded:
         ax = axes[0, 1]
         for k, (label, g) in enumerate(gridded.items()):
@@ -506,8 +536,6 @@ def fig_boundary(traced: dict, gridded: dict | None = None):
                                                  f"failing)")
         draw(ax, "dense grid (bands) and traced (dots)")
         ax.legend(fontsize=7)
-    else:
-        axes[0, 0].legend(fontsize=7)
     return fig
 
 

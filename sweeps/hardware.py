@@ -136,6 +136,9 @@ def torque_vibration(a, out: Path, show) -> str:
     axes = {"actuators.torque_limit": fractions, "vibration.amplitude": amps}
     res = _sweeps(bases, axes, out / "torque_vibration", show)
     fig = plots.fig_sweep_maps(res, "actuators.torque_limit", "vibration.amplitude")
+    for ax in fig.axes:  # the swept value multiplies each joint's peak torque: no unit
+        if ax.get_xlabel() == plots.axis_label("actuators.torque_limit"):
+            ax.set_xlabel("torque limit (fraction of each joint's peak |tau|)", fontsize=8)
     fig.savefig(out / "torque_vibration.png", dpi=90)
     plots.plt.close(fig)
     peaks = ", ".join(f"{v:.1f}" for v in peak)

@@ -8,6 +8,7 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from figure_checks import unexplained as _unexplained  # noqa: E402
 from figure_checks import unlabelled as _unlabelled  # noqa: E402
 
 import jaxbiman as jb  # noqa: E402
@@ -52,6 +53,7 @@ def test_every_axis_of_the_sweep_maps_is_labelled():
     fig = plots.fig_sweep_maps({"task space": result(done), "hybrid": result(np.ones(6, bool))},
                                "push.amplitude", "push.frequency")
     assert _unlabelled(fig) == []
+    assert _unexplained(fig) == []  # the failure crosses and the grid's boundary are named
     plots.plt.close(fig)
     # a traced boundary on the maps (a dashed line on the index grid) and beside its grid band
     traced = _boundary([2.5, 1.5], ["found", "found"])
@@ -59,12 +61,20 @@ def test_every_axis_of_the_sweep_maps_is_labelled():
                                boundaries={"task space": traced})
     lines = [ln for ax in fig.axes for ln in ax.lines if ln.get_label() == "traced boundary"]
     assert lines and np.allclose(lines[0].get_xdata(), [1.5, 0.5])  # 2.5 N: between cells 1, 2
+    assert _unexplained(fig) == []  # the traced boundary joins each map's legend
     plots.plt.close(fig)
     band = jb.boundaries.grid_boundary(result(done), "push.amplitude", "push.frequency")
     np.testing.assert_array_equal(band["last_holding"], [3.0, 1.0])
     np.testing.assert_array_equal(band["first_failing"], [np.nan, 2.0])
     fig = plots.fig_boundary({"task space": traced}, {"task space": band})
     assert _unlabelled(fig) == []
+    plots.plt.close(fig)
+    # a point that fails at the bracket's bottom is a down-triangle the legend names
+    fig = plots.fig_boundary({"task space": _boundary([2.5, 1.0], ["found", "below"])})
+    assert _unexplained(fig) == []
+    marks = {ln.get_marker(): ln.get_label() for ln in fig.axes[0].lines}
+    assert marks["v"] == "task space: fails at the bracket's bottom", marks
+    assert "^" not in marks and "^" not in fig.axes[0].get_title()
     plots.plt.close(fig)
 
 
@@ -93,6 +103,11 @@ def test_every_axis_of_the_tuning_figures_is_labelled():
                 plots.fig_gain_changes(initial, tuned)):
         assert _unlabelled(fig) == []
         plots.plt.close(fig)
+    fig = plots.fig_tuning_runs(runs, 1.5e6, "box")  # thin, dotted and bold lines each named
+    assert _unexplained(fig) == []
+    names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"one run: best so far", "one run: current iterate"} <= set(names), names
+    plots.plt.close(fig)
     fig = plots.fig_pareto(pareto)
     line = fig.axes[0].lines[0]
     assert list(line.get_xdata()) == [6e4, 9e4]  # the dominated point (7e4, 2.0) is not joined
