@@ -476,7 +476,7 @@ def _n(x) -> str:
 def markdown(doc: dict) -> str:
     lines = ["# Routes to the tuning gradient and the one-rollout speed", "",
              f"Written by `python benchmarks/gradient_routes.py` ({doc.get('machine', '')}; "
-             "float64, one call each after an AOT compile, so single runs: the VM's "
+             "float64, one call each after an AOT compile, so single runs: the machine's "
              "run-to-run spread is about ±15 %). Each section below is one setting of "
              "`XLA_FLAGS`, measured in its own process.", ""]
     for label, sub in doc.get("settings", {}).items():

@@ -1,6 +1,6 @@
 """The batched fast engine of an earlier commit and of this checkout, side by side.
 
-The VM's speed moves between runs by more than a code change does, so one run of each says
+The machine's speed moves between runs by more than a code change does, so one run of each says
 little. This alternates them: each round runs ``bench.batch_rows`` (B = 1,024 over 2 XLA:CPU
 devices, 200 steps, float64, each checkout's own command-line set-up, ``cli.configure_jax``,
 as its ``jaxbiman sweep`` runs a batch) in a fresh process on the earlier

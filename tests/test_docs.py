@@ -34,8 +34,8 @@ PROCESS_WORDS = re.compile("|".join([
     rf"\bthe {_STOP} before\b",
     # a sitting of work; pytest's session fixture and scope="session" are not matched
     rf"\b(?:same|this|earlier|previous|later) {_SESSION}(?![-\w])",
-    # the machine as a deictic
-    rf"\bthis {_VM}\b",
+    # the machine as a virtual one of the work, not by its CPU: "this/the/a 2-core <vm>"
+    rf"(?-i:\b{_VM}s?\b)",
 ]), re.IGNORECASE)
 
 
