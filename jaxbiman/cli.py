@@ -460,6 +460,10 @@ def _timing_options(parser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per study); every option's help shows its default."""
+    from .adaptation import FORMS
+    from .arms import ARMS
+    from .simulate import ENGINES
+
     p = _Parser(
         prog="jaxbiman", formatter_class=_HELP,
         description="Differentiable JAX simulator of biomimetic hybrid adaptive control of two "
@@ -473,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     info = sub.add_parser("info", help="print the arm model and a few reference values",
                           formatter_class=_HELP)
-    info.add_argument("--arm", default="puma560", choices=["puma560", "panda", "ur5"],
+    info.add_argument("--arm", default="puma560", choices=list(ARMS),
                       help="which shipped arm (jaxbiman.arms)")
     info.add_argument("--no-armature", action="store_true", help="drop motor inertia Jm G^2")
     info.add_argument("--friction", action="store_true", help="include joint friction")
@@ -481,14 +485,14 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="run the paper's studies (Secs. IV-V): figures, "
                          "summary.md, summary.json", formatter_class=_HELP)
     rep.add_argument("--out", default="out/reproduce", help="output folder")
-    rep.add_argument("--law-form", default="per_step", choices=["per_step", "continuous"],
+    rep.add_argument("--law-form", default="per_step", choices=list(FORMS),
                      help="adaptation law as printed per control step, or its rate form")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.add_argument("--scenario-file", default=None, metavar="FILE",
                      help="run the four studies on this scenario's arm, ball, trajectory, "
                           "limits and timing (JSON of Scenario.to_dict; the studies set the "
                           "controller and the disturbances)")
-    rep.add_argument("--arm", default="puma560", choices=["puma560", "panda", "ur5"],
+    rep.add_argument("--arm", default="puma560", choices=list(ARMS),
                      help="run the studies on two of this arm (jaxbiman.arms: its posture, "
                           "the paper's per-joint gains by joint role, disturbances scaled by "
                           "payload)")
@@ -507,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     _timing_options(sw)
     sw.add_argument("--chunk", type=_positive_int, default=256,
                     help="conditions per compiled call")
-    sw.add_argument("--engine", default="fast", choices=["fast", "reference"],
+    sw.add_argument("--engine", default="fast", choices=[e for e in ENGINES if e != "auto"],
                     help="the batched kernels, or the reference step (same numbers; compiles "
                          "faster, runs slower per step; see docs/PERFORMANCE.md)")
     sw.add_argument("--metric", default="rms_tracking_error", choices=_summary_metrics(),
@@ -543,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--effort-weight", type=float, default=1e-4,
                     help="weight of the effort rate (per N^2 m^2) in the robust cost, whose "
                          "tracking term is the RMS pose error in mm")
-    tu.add_argument("--engine", default="auto", choices=["auto", "fast", "reference"],
+    tu.add_argument("--engine", default="auto", choices=list(ENGINES),
                     help="engine of the batched rollouts (auto: the fast engine's gradient "
                          "where its faster updates pay for its longer compile, else the "
                          "reference; same numbers)")
@@ -571,7 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     bo.add_argument("--tol", type=_positive_float, default=None,
                     help="bracket width at which a point is done (default: (HI - LO) / 1000)")
     _timing_options(bo)
-    bo.add_argument("--engine", default="reference", choices=["fast", "reference"],
+    bo.add_argument("--engine", default="reference", choices=[e for e in ENGINES if e != "auto"],
                     help="engine of the batched margin and its derivative (the reference's "
                          "forward mode compiles and runs faster; see docs/BOUNDARY.md)")
     bo.add_argument("--sensitivity", action="store_true",

@@ -156,6 +156,19 @@ def test_help_shows_a_zero_default(capsys):
     assert "--updates" in text and "gradient updates (default: 20)" in text
 
 
+def test_the_cli_offers_what_the_registries_hold(monkeypatch):
+    """An arm added to jaxbiman.arms.ARMS is a choice of --arm without a CLI edit; the law
+    forms and engines come from their modules."""
+    from jaxbiman import arms
+
+    monkeypatch.setitem(arms.ARMS, "my_arm", arms.ARMS["ur5"])
+    parser = cli.build_parser()
+    assert parser.parse_args(["info", "--arm", "my_arm"]).arm == "my_arm"
+    assert parser.parse_args(["reproduce", "--arm", "my_arm"]).arm == "my_arm"
+    assert parser.parse_args(["tune", "--param", "controller.kappa", "--engine",
+                              "reference"]).engine == "reference"
+
+
 def test_summary_tables_say_their_units():
     from jaxbiman.reproduce import format_table
 
