@@ -18,10 +18,10 @@ import numpy as np
 
 from .metrics import FAILURE_NAMES
 
-__all__ = ["SweepResult", "COMPONENTS", "ARMS", "metric_dims"]
+__all__ = ["SweepResult", "COMPONENTS", "SIDES", "metric_dims"]
 
 #: coordinate labels of the trailing dimensions of the metrics.
-ARMS = ("left", "right")
+SIDES = ("left", "right")  # the labels of the two arms on the "arm" axis
 COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
@@ -113,7 +113,7 @@ class SweepResult(Mapping):
         if dim == "condition":
             return np.arange(self.n)
         if dim == "arm":
-            return np.array(ARMS)
+            return np.array(SIDES)
         if dim == "component":
             return np.array(COMPONENTS)
         if dim == "joint":
@@ -219,7 +219,7 @@ class SweepResult(Mapping):
                                if np.asarray(v).dtype.kind not in "US" else np.asarray(v))
                            for k, v in self.conditions.items()})
         n_joint = np.asarray(self.data["peak_joint_stiffness_diag"]).shape[-1]
-        coords.update(arm=list(ARMS), component=list(COMPONENTS),
+        coords.update(arm=list(SIDES), component=list(COMPONENTS),
                       joint=np.arange(1, n_joint + 1))
         attrs = {"scenario": json.dumps(self.scenario), **{
             k: (json.dumps(v) if not isinstance(v, (str, int, float)) else v)

@@ -35,14 +35,14 @@ def states():
     return _states(6)
 
 
-ARMS = {"no_friction": lambda: jb.puma560(), "friction": lambda: jb.puma560(friction=True),
+ARM_MODELS = {"no_friction": lambda: jb.puma560(), "friction": lambda: jb.puma560(friction=True),
         "panda": jb.panda, "ur5": jb.ur5}
 
 
-@pytest.fixture(scope="module", params=list(ARMS))
+@pytest.fixture(scope="module", params=list(ARM_MODELS))
 def arm(request):
     """The PUMA 560 (with and without friction) and the shipped URDF arms (7 and 6 joints)."""
-    return ARMS[request.param]()
+    return ARM_MODELS[request.param]()
 
 
 @pytest.fixture(scope="module")

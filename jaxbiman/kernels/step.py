@@ -36,7 +36,7 @@ __all__ = ["STAGES", "Prepared", "State", "prepare", "to_state", "from_state", "
            "check_failure", "log_row",
            "control_step", "split_tree", "merge_tree"]
 
-ARMS = (0, 1)
+PAIR = (0, 1)  # the two arms, by index
 #: the stages of :func:`control_step`, in order; each is a ``jax.named_scope`` of that name, so
 #: a profile or the compiled program (``benchmarks/gradient_routes.py``) attributes work to it.
 STAGES = ("measure", "references", "sensing", "task_errors", "true_errors", "controls",
@@ -84,8 +84,8 @@ def prepare(sc, arms, bases, p0, x0, R0, axis) -> Prepared:
                                                                   jnp.floating) else x, tree))
     return Prepared(
         arms=tuple(K.constants(jax.tree_util.tree_map(lambda x, i=i: x[i], arms), dtype)
-                   for i in ARMS), bases=split(bases), p0=split(p0), x0=split(x0),
-        R0=tuple(_cols(R0[i]) for i in ARMS), R_rel=_cols(jnp.asarray(R0[0]).T @ R0[1]),
+                   for i in PAIR), bases=split(bases), p0=split(p0), x0=split(x0),
+        R0=tuple(_cols(R0[i]) for i in PAIR), R_rel=_cols(jnp.asarray(R0[0]).T @ R0[1]),
         axis=split(axis), dt=jnp.asarray(sc.control_dt).astype(dtype),
         controller=lay(sc.controller), ball=lay(sc.ball), vibration=lay(sc.vibration),
         push=lay(sc.push), limits=lay(sc.limits), trajectory=lay(sc.trajectory),
@@ -111,7 +111,7 @@ class State(NamedTuple):
 def to_state(s) -> State:
     """Split a ``SimState`` (arrays; arms on the leading axis) into :class:`State`."""
     per_arm = lambda tree: tuple(jax.tree_util.tree_map(lambda x, i=i: split(x[i]), tree)
-                                 for i in ARMS)
+                                 for i in PAIR)
     return State(split(s.q), split(s.qd), split_tree(s.ball), per_arm(s.control),
                  per_arm(s.hardware), split(s.reference), s.alive, s.failure, s.failure_time,
                  token())
@@ -149,7 +149,7 @@ def measure(p: Prepared, state: State, k):
     n = len(state.q[0])
     z = split(hardware.noise(p.sensors, k, (2, 2, n), jnp.result_type(state.q[0][0])))
     out = [hardware.sense(p.sensors, state.hardware[i].sensors, state.q[i], state.qd[i],
-                          z[i][0], z[i][1], p.dt, k == 0) for i in ARMS]
+                          z[i][0], z[i][1], p.dt, k == 0) for i in PAIR]
     return Vec(o[1] for o in out), Vec(o[2] for o in out), tuple(o[0] for o in out)
 
 
@@ -202,9 +202,9 @@ def references(p: Prepared, q_pred, t, c=identity) -> Reference:
     reference step, eqs. (11)-(12)."""
     zero = Vec((jnp.zeros_like(t),) * 3)
     path = trajectory.task_reference(p.trajectory, zero, t)
-    steps = [_joint_reference(p, i, q_pred[i], path, zero, c) for i in ARMS]
+    steps = [_joint_reference(p, i, q_pred[i], path, zero, c) for i in PAIR]
     xd = concat(path[1], zero)
-    return Reference(tuple(p.x0[i] + path[0] for i in ARMS), (xd, xd), p.R0,
+    return Reference(tuple(p.x0[i] + path[0] for i in PAIR), (xd, xd), p.R0,
                      tuple(s[1] for s in steps), Vec(s[0] for s in steps))
 
 
@@ -232,11 +232,11 @@ def _kinematics(p: Prepared, i, q, c):
 
 def sensing(p: Prepared, q, qd, c=identity) -> Sensed:
     """Stage 2: kinematics and dynamics terms of both arms at the measured state."""
-    kin = [_kinematics(p, i, q[i], c) for i in ARMS]
+    kin = [_kinematics(p, i, q[i], c) for i in PAIR]
     ch, links, J, M, G = (tuple(k[f] for k in kin) for f in range(5))
-    x = tuple(p.bases[i] + vec(ch[i].origins[-1]) for i in ARMS)
-    R = tuple(ch[i].rotations[-1] for i in ARMS)
-    return Sensed(ch, links, J, M, G, x, R, tuple(mv(J[i], qd[i]) for i in ARMS))
+    x = tuple(p.bases[i] + vec(ch[i].origins[-1]) for i in PAIR)
+    R = tuple(ch[i].rotations[-1] for i in PAIR)
+    return Sensed(ch, links, J, M, G, x, R, tuple(mv(J[i], qd[i]) for i in PAIR))
 
 
 def task_errors(p: Prepared, q, qd, ref: Reference, sensed: Sensed):
@@ -250,7 +250,7 @@ def task_errors(p: Prepared, q, qd, ref: Reference, sensed: Sensed):
     rotation_error = lambda R, R_ref: vec(K.rotation_error(R, R_ref))
     err = tuple(control.errors(p.controller.kappa, q[i], qd[i], ref.joint[i].q,
                                ref.joint[i].qd, sensed.x[i], sensed.R[i], sensed.xd[i],
-                               x_ref[i], R_ref[i], xd_ref[i], rotation_error) for i in ARMS)
+                               x_ref[i], R_ref[i], xd_ref[i], rotation_error) for i in PAIR)
     return err, x_ref, xd_ref, R_ref
 
 
@@ -259,11 +259,11 @@ def true_errors(p: Prepared, state: State, sensed: Sensed, err, x_ref, R_ref, c=
     controller's without sensors."""
     if p.sensors is None:
         return tuple(e.e_x for e in err), norm(sensed.x[1] - sensed.x[0])
-    chains = [K.chain(p.arms[i], state.q[i], c) for i in ARMS]
-    x = [p.bases[i] + vec(chains[i].origins[-1]) for i in ARMS]
+    chains = [K.chain(p.arms[i], state.q[i], c) for i in PAIR]
+    x = [p.bases[i] + vec(chains[i].origins[-1]) for i in PAIR]
     rotation_error = lambda R, R_ref: vec(K.rotation_error(R, R_ref))
     return (tuple(control.pose_error(x[i], chains[i].rotations[-1], x_ref[i], R_ref[i],
-                                     rotation_error) for i in ARMS), norm(x[1] - x[0]))
+                                     rotation_error) for i in PAIR), norm(x[1] - x[0]))
 
 
 # --------------------------------------------------------------------------- stage 3
@@ -273,7 +273,7 @@ def controls(p: Prepared, ctrl, sensed: Sensed, err, ref: Reference, qd, c=ident
     """Stage 3: C qd and C qd* in one bilinear RNEA pass (the reference polarises three
     products), then ``control.step`` per arm; also returns C qd for the physics."""
     new_ctrl, torques, coriolis = [], [], []
-    for i in ARMS:
+    for i in PAIR:
         ch, links, qd_ref = sensed.chain[i], sensed.links[i], ref.joint[i].qd
         h_qd, c_ref = map(vec, K.velocity_products(ch, links, tuple(qd[i]), tuple(qd_ref), c))
         new, tq = control.step(p.controller, ctrl[i], err[i], sensed.M[i], c_ref, sensed.G[i],
@@ -290,7 +290,7 @@ def actuate(p: Prepared, state: State, tau, k):
     if p.actuators is None:
         return tau, (None, None)
     out = [hardware.actuate(p.actuators, state.hardware[i].actuators, tau[i], p.dt, k == 0)
-           for i in ARMS]
+           for i in PAIR]
     return tuple(o[1] for o in out), tuple(o[0] for o in out)
 
 
@@ -302,12 +302,12 @@ def _physics_step(p: Prepared, q, qd, ball, tau_u, t, h, kin=None, coriolis=None
     arm: chain, links, J, M, G) and ``coriolis`` (per arm C qd) when the controller computed
     them at the same state."""
     if kin is None:
-        kin = [_kinematics(p, i, q[i], c) for i in ARMS]
-    x = [p.bases[i] + vec(kin[i][0].origins[-1]) for i in ARMS]
-    v = [mv(kin[i][2][:3], qd[i]) for i in ARMS]
+        kin = [_kinematics(p, i, q[i], c) for i in PAIR]
+    x = [p.bases[i] + vec(kin[i][0].origins[-1]) for i in PAIR]
+    v = [mv(kin[i][2][:3], qd[i]) for i in PAIR]
     f_hand, accel = dynamics.hand_wrenches(p.ball, p.vibration, ball, x, v, p.axis, t)
     q_new, qd_new = [], []
-    for i in ARMS:
+    for i in PAIR:
         ch, links, J, M, G = kin[i]
         cq = coriolis[i] if coriolis is not None else vec(
             K.velocity_product(ch, links, tuple(qd[i]), c))
@@ -333,7 +333,7 @@ def physics(p: Prepared, q, qd, ball, tau_u, t, sensed: Sensed | None, coriolis,
     Returns (q, qd, ball) after the period and the hand forces of the first substep."""
     h = p.dt / p.substeps
     kin = None if sensed is None else [
-        (sensed.chain[i], sensed.links[i], sensed.J[i], sensed.M[i], sensed.G[i]) for i in ARMS]
+        (sensed.chain[i], sensed.links[i], sensed.J[i], sensed.M[i], sensed.G[i]) for i in PAIR]
     coriolis = None if sensed is None else coriolis
     q, qd, ball, f_hand = _physics_step(p, q, qd, ball, tau_u, t, h, kin, coriolis, c)
     if p.substeps > 1:
@@ -356,7 +356,7 @@ def check_failure(p: Prepared, state: State, candidate, e_x, t, c=identity):
     # every state scalar; the controller's state was materialised by its stage
     q_new, qd_new, ball_new = c(candidate[:3])
     candidate = (q_new, qd_new, ball_new) + tuple(candidate[3:])
-    hands = Vec(p.bases[i] + vec(K.chain(p.arms[i], q_new[i], c).origins[-1]) for i in ARMS)
+    hands = Vec(p.bases[i] + vec(K.chain(p.arms[i], q_new[i], c).origins[-1]) for i in PAIR)
     v = c(failure.detect(p.limits, p.ball.radius, state.alive, (q_new, qd_new, ball_new),
                          qd_new, hands, Vec(e_x)))
     q, qd, ball, ctrl, hw = where(v.accept, candidate, (state.q, state.qd, state.ball,
@@ -373,9 +373,9 @@ def check_failure(p: Prepared, state: State, candidate, e_x, t, c=identity):
 def log_row(p: Prepared, state: State, new: State, ref: Reference, sensed: Sensed, err, x_ref,
             xd_ref, ctrl_new, torques, f_hand, t, margin, applied, q_m, qd_m, truth) -> dict:
     """The log row of the step in the Vec layout (fields of the engine's ``Log``)."""
-    arms = lambda f: Vec(f(i) for i in ARMS)
-    task = [p.controller.task.terms(ctrl_new[i].task) for i in ARMS]
-    joint = [p.controller.joint.terms(ctrl_new[i].joint) for i in ARMS]
+    arms = lambda f: Vec(f(i) for i in PAIR)
+    task = [p.controller.task.terms(ctrl_new[i].task) for i in PAIR]
+    joint = [p.controller.joint.terms(ctrl_new[i].joint) for i in PAIR]
     return dict(
         t=t, dt=p.dt, q=state.q, q_ref=arms(lambda i: ref.joint[i].q), qd=state.qd,
         qd_ref=arms(lambda i: ref.joint[i].qd), x=Vec(sensed.x), x_ref=Vec(x_ref),
@@ -429,7 +429,7 @@ def control_step(p: Prepared, state: State, k, row_cls):
         q_new, qd_new, ball_new, f_hand = physics(p, state.q, state.qd, state.ball, applied, t,
                                                   sensed if p.sensors is None else None,
                                                   coriolis, c)
-    memory = tuple(hardware.HardwareState(sensor_memory[i], actuator_memory[i]) for i in ARMS)
+    memory = tuple(hardware.HardwareState(sensor_memory[i], actuator_memory[i]) for i in PAIR)
     with scope("check_failure"):
         new, margin = check_failure(p, state, (q_new, qd_new, ball_new, ctrl_new, memory),
                                     truth[0], t, c)
