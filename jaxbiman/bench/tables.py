@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["table", "format_table"]
+__all__ = ["table", "format_table", "format_side_by_side"]
 
 def table(headers, rows) -> str:
     cells = [[str(c) for c in r] for r in rows]
@@ -203,3 +203,60 @@ def format_table(results: dict) -> str:
             "(adaptive controller, ball, disturbances, failure checks, streamed metrics).")
     out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
     return "\n".join(out)
+
+
+def _median(values) -> float:
+    import statistics
+
+    return statistics.median(values)
+
+
+def _spread(values, fmt) -> str:
+    """``median (min-max)`` of repeated readings, or the one reading."""
+    if len(values) == 1:
+        return fmt(values[0])
+    return f"{fmt(_median(values))} ({fmt(min(values))}–{fmt(max(values))})"
+
+
+def format_side_by_side(doc: dict) -> str:
+    """The headline table of a ``benchmarks/side_by_side.py`` run: each figure of this commit
+    and of the earlier one, measured alternately in one run, with their ratios; MuJoCo's rows
+    beside jaxbiman's batched engine. Medians over the rounds with their range."""
+    env, rev = doc["environment"], doc["rev"]
+    rounds = doc["rounds"]
+
+    def each(side, figure, key="steps_per_s"):
+        return [r[side][figure][key] for r in rounds]
+
+    def ratio(a, b):
+        return f"{_median(a) / _median(b):.2f}×"
+
+    new_b, old_b = each("this", "batched"), each("rev", "batched")
+    new_r, old_r = each("this", "rollout"), each("rev", "rollout")
+    commit = (env.get("commit") or "?")[:7] + (" (uncommitted changes)" if env.get("dirty")
+                                               else "")
+    head = (f"One run of `python benchmarks/side_by_side.py {rev['name']}` on "
+            f"{env['processor']}, {env['cpus_usable']} cores, {env['time'][:10]}: commit "
+            f"{commit} against {rev['commit'][:7]}, alternating, {len(rounds)} rounds, each "
+            f"figure in a fresh process; medians over the rounds (range). jax {env['jax']}, "
+            f"float64, two-arm steps per second. "
+            f"Batched: the fast engine's `vmap(evaluate)`, B = {doc['options']['batch']:,} "
+            f"conditions x {doc['options']['batch_steps']} control steps over "
+            f"{doc['options']['devices']} XLA:CPU devices; one rollout: the reference engine's "
+            f"`evaluate` of the paper's hybrid scenario, {doc['options']['rollout_steps']:,} "
+            f"control steps. MuJoCo's rows are physics only (no controller, ball or metrics), "
+            f"{doc['options']['mujoco_batch']:,} x {doc['options']['mujoco_steps']:,} steps. "
+            f"Every reading: `benchmarks/side_by_side.json`.")
+    rows = [["batched, this commit", _spread(new_b, _n), ratio(new_b, old_b) + " the earlier"],
+            ["batched, earlier commit", _spread(old_b, _n), ""],
+            ["one rollout, this commit", _spread(new_r, _n), ratio(new_r, old_r) + " the earlier"],
+            ["one rollout, earlier commit", _spread(old_r, _n), ""],
+            ["batched over one rollout, this commit", "", ratio(new_b, new_r)],
+            ["compile: batched / one rollout, this commit",
+             f"{_spread(each('this', 'batched', 'compile_s'), lambda x: f'{x:.1f}')} s / "
+             f"{_spread(each('this', 'rollout', 'compile_s'), lambda x: f'{x:.1f}')} s", ""]]
+    for name in rounds[0]["mujoco"]:
+        rates = [r["mujoco"][name] for r in rounds]
+        rows.append([f"MuJoCo {name}", _spread(rates, _n),
+                     "jaxbiman batched " + ratio(new_b, rates)])
+    return head + "\n\n" + table(["figure", "two-arm steps/s", "ratio"], rows) + "\n"
