@@ -10,6 +10,7 @@ from .adaptation import AdaptiveLaw, AdaptiveState, Law
 from .arms import ARMS, ArmSpec, panda, ur5
 from .boundaries import Boundary, boundary
 from .boundaries import sensitivity as boundary_sensitivity
+from .cache import use_compilation_cache
 from .control import Controller
 from .disturbance import (
     ArmDisturbance,
@@ -51,6 +52,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ARMS",
+    "use_compilation_cache",
     "ArmSpec",
     "for_arm",
     "load_urdf",

@@ -8,8 +8,10 @@ import os
 import sys
 from pathlib import Path
 
+from .cache import default_cache_dir, use_compilation_cache
+
 #: where the CLI keeps JAX's persistent compilation cache (a second run starts at once).
-CACHE_DIR = Path(os.environ.get("JAXBIMAN_CACHE", Path.home() / ".cache" / "jaxbiman" / "xla"))
+CACHE_DIR = default_cache_dir()
 
 
 def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR,
@@ -36,7 +38,7 @@ def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR,
     else:
         xla.use_cpu_options(multi_output)
     if cache_dir:
-        jax.config.update("jax_compilation_cache_dir", str(cache_dir))
+        use_compilation_cache(cache_dir)
 
 
 def _info(args) -> int:

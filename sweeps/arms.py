@@ -24,6 +24,7 @@ import numpy as np
 import jaxbiman as jb
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 ARMS = ("puma560", "ur5", "panda")
 VIB = [(a, f) for a in (0.5, 1.0, 2.0) for f in (50.0, 100.0)]

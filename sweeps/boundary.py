@@ -19,6 +19,7 @@ import jaxbiman as jb
 from jaxbiman import boundaries, plots, progress
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 VIBRATION = {"no adaptation": "no_adaptation", "task space": "task_space"}
 PUSH = {"task space": "task_space_external", "hybrid": "hybrid_external"}

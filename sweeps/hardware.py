@@ -29,6 +29,7 @@ from jaxbiman import plots, progress
 from jaxbiman.sweep import sample
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 CONTROLLERS = {"task space": "task_space_external", "hybrid": "hybrid_external"}
 NOISE = dict(sensors__noise_q=1e-4, sensors__noise_qd=1e-3)

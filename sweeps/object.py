@@ -18,6 +18,7 @@ from jaxbiman.metrics import to_json
 from jaxbiman.reproduce import claims
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 
 def main(argv=None):

@@ -27,6 +27,7 @@ import jaxbiman as jb
 from jaxbiman import margin_tuning, progress, tuning
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 PATHS = ["controller.kappa", "controller.margin", "controller.task.q_force",
          "controller.task.q_stiffness"]

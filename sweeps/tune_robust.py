@@ -39,13 +39,12 @@ import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import plots, progress, tuning_study
-from jaxbiman.cli import CACHE_DIR
 from jaxbiman.scenarios import get_path
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 # the stages compile the same batched programs again (one per draw set and box): the
 # persistent cache turns the repeats into loads
-jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
+jb.use_compilation_cache()
 
 PATHS = ["controller.kappa", "controller.margin", "controller.task.q_force",
          "controller.task.q_stiffness"]

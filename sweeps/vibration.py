@@ -16,6 +16,7 @@ import jaxbiman as jb
 from jaxbiman import plots, progress
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
+jb.use_compilation_cache()  # a re-run loads its compiled programs
 
 CONTROLLERS = ("no_adaptation", "task_space")
 

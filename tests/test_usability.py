@@ -196,3 +196,36 @@ def test_animation_has_its_frames_and_a_small_file(tmp_path):
     np.testing.assert_allclose(joints[0, :, -1], np.asarray(log.x)[0], atol=1e-12)  # hands
     with pytest.raises(ValueError, match="frames"):
         plots.animate(log, sc, frames=1)
+
+
+_GLOBAL_STATE = """
+import json, jax, matplotlib
+def state():
+    return {"x64": jax.config.jax_enable_x64, "cache": jax.config.jax_compilation_cache_dir,
+            "devices": jax.config.jax_num_cpu_devices, "backend": matplotlib.get_backend()}
+before = state()
+import jaxbiman, jaxbiman.plots, jaxbiman.cli, jaxbiman.bench
+imported = state()
+folder = jaxbiman.use_compilation_cache(FOLDER)
+print(json.dumps([before, imported, state(), str(folder)]))
+"""
+
+
+def test_importing_changes_no_global_state_and_the_cache_is_one_call(tmp_path):
+    """In a fresh process: importing the package (plots, the command line and the bench
+    included) leaves JAX's precision, device count and cache and matplotlib's backend as they
+    were; jb.use_compilation_cache is the one call that sets the cache folder."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("JAX_COMPILATION_CACHE_DIR", "MPLBACKEND", "JAX_ENABLE_X64")}
+    code = _GLOBAL_STATE.replace("FOLDER", repr(str(tmp_path / "xla")))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True).stdout
+    before, imported, after, folder = json.loads(out.strip().splitlines()[-1])
+    assert imported == before
+    assert folder == str(tmp_path / "xla") and (tmp_path / "xla").is_dir()
+    assert after == {**before, "cache": folder}
