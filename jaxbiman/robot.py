@@ -338,7 +338,7 @@ def _homogeneous(R, p):
 def _chain(arm: Arm, q):
     """Rotations (n+1, 3, 3) and origins (n+1, 3) of frames 0..n in the base frame.
 
-    T_0 = P_0, T_i = T_{i-1} Rz(q_i + offset_i) P_i, composed column by column.
+    T_0 = P_0, T_i = T_{i-1} Rz(q_i + offset_i) P_i.
     """
     dt = q.dtype
     F, t = arm.placement_rotation.astype(dt), arm.placement_translation.astype(dt)
@@ -347,12 +347,15 @@ def _chain(arm: Arm, q):
     for i in range(arm.n):  # static loop over links, unrolled at trace time
         theta = q[i] + arm.offset[i].astype(dt)
         ct, st = jnp.cos(theta), jnp.sin(theta)
-        x = R[:, 0] * ct + R[:, 1] * st  # R Rz(theta)
-        y = R[:, 1] * ct - R[:, 0] * st
-        z = R[:, 2]
         Fi, ti = F[i + 1], t[i + 1]
-        p = p + (x * ti[0] + y * ti[1] + z * ti[2])  # then P_i
-        R = jnp.stack([x * Fi[0, c] + y * Fi[1, c] + z * Fi[2, c] for c in range(3)], axis=1)
+        A = jnp.stack([ct * Fi[0] - st * Fi[1], st * Fi[0] + ct * Fi[1], Fi[2]])  # Rz(theta) F_i
+        b = jnp.stack([ct * ti[0] - st * ti[1], st * ti[0] + ct * ti[1], ti[2]])  # Rz(theta) t_i
+        # Matrix products, so that each frame is computed once: written as sums of R's
+        # columns, XLA:CPU fuses the whole chain into each consumer and recomputes every
+        # earlier frame per element of a later one, a cost exponential in the link count
+        # (and worse under forward mode; docs/PERFORMANCE.md).
+        p = p + R @ b
+        R = R @ A
         rotations.append(R)
         origins.append(p)
     return jnp.stack(rotations), jnp.stack(origins)

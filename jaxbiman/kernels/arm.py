@@ -83,7 +83,7 @@ class Chain(NamedTuple):
 
 def chain(k: ArmConstants, q, cut=identity) -> Chain:
     """The chain T_0 = P_0, T_i = T_{i-1} Rz(q_i + offset_i) P_i; q a tuple of n angles (rad).
-    Same arithmetic as ``robot.link_frames``.
+    The chain of ``robot.link_frames``, equal to it to round-off (``tests/test_kernels.py``).
 
     ``cut`` (identity by default) is applied to the joint sines and cosines and to each frame:
     the engine passes a fusion barrier (:func:`jaxbiman.kernels.xla.cut`)."""
