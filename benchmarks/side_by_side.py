@@ -5,7 +5,8 @@ says little. This alternates them, each figure in a fresh process: per round the
 engine (``bench.batch_rows``: B = 1,024 over 2 XLA:CPU devices, 200 steps, float64, each
 checkout's own command-line set-up, ``cli.configure_jax``, as its ``jaxbiman sweep`` runs a
 batch) and one reference rollout of the paper's hybrid scenario (``evaluate``, 4,800 steps, one
-device) on the earlier commit (a ``git worktree``) and on this checkout, then MuJoCo's rows
+device) and its forward-mode derivative along the vibration's amplitude (the rollout that
+``jb.boundary`` runs) on the earlier commit (a ``git worktree``) and on this checkout, then MuJoCo's rows
 (``mujoco_rows``, 1,024 x 1,000 steps, 1 and 2 threads) on this checkout.
 
     python benchmarks/side_by_side.py REV [--rounds 2] [--json benchmarks/side_by_side.json]
@@ -62,6 +63,18 @@ ROLLOUT = ("import json, jax\njax.config.update('jax_enable_x64', True)\n"
            "t = timeit(compiled, sc, repeats=5, budget_s=10.0)\n"
            "print('JSON' + json.dumps({'compile_s': c, 'median_s': t['median_s'], "
            "'steps_per_s': sc.n_steps * sc.substeps / t['median_s']}))\n")
+TANGENT = ("import json, jax, jax.numpy as jnp\njax.config.update('jax_enable_x64', True)\n"
+           "import jaxbiman as jb\n"
+           "from jaxbiman.bench.timing import compile_timed, timeit\n"
+           "sc = jb.paper_scenario('hybrid_external')\n"
+           "margin = lambda s, a: jb.evaluate(s.replace(vibration__amplitude=a), "
+           "engine='reference').margin\n"
+           "fn = jax.jit(lambda s: jax.jvp(lambda a: margin(s, a), (s.vibration.amplitude,), "
+           "(jnp.ones(()),)))\n"
+           "compiled, c = compile_timed(fn, sc)\n"
+           "t = timeit(compiled, sc, repeats=5, budget_s=10.0)\n"
+           "print('JSON' + json.dumps({'compile_s': c, 'median_s': t['median_s'], "
+           "'steps_per_s': sc.n_steps * sc.substeps / t['median_s']}))\n")
 OPTIONS = {"batch": 1024, "batch_steps": 200, "devices": 2, "rollout_steps": 4800,
            "mujoco_batch": 1024, "mujoco_steps": 1000, "dtype": "float64"}
 PERFORMANCE = ROOT / "docs" / "PERFORMANCE.md"
@@ -114,13 +127,15 @@ def main(argv=None):
                 row = {}
                 for side, path in (("rev", old), ("this", ROOT)):
                     batched, one = run(BATCH, path)[0], run(ROLLOUT, path)
+                    tangent = run(TANGENT, path)
                     row[side] = {"batched": {key: batched[key] for key in
                                              ("compile_s", "median_s", "steps_per_s")},
-                                 "rollout": one}
+                                 "rollout": one, "tangent": tangent}
                     print(f"round {k}, {side}: batched {batched['steps_per_s']:,.0f} two-arm "
                           f"steps/s (compile {batched['compile_s']:.1f} s), one rollout "
-                          f"{one['steps_per_s']:,.0f} (compile {one['compile_s']:.1f} s)",
-                          flush=True)
+                          f"{one['steps_per_s']:,.0f} (compile {one['compile_s']:.1f} s), its "
+                          f"tangent {tangent['steps_per_s']:,.0f} (compile "
+                          f"{tangent['compile_s']:.1f} s)", flush=True)
                 row["mujoco"] = run(MUJOCO, ROOT)
                 print(f"round {k}, MuJoCo: " + ", ".join(
                     f"{name} {v:,.0f}" for name, v in row["mujoco"].items()), flush=True)

@@ -233,6 +233,7 @@ def format_side_by_side(doc: dict) -> str:
 
     new_b, old_b = each("this", "batched"), each("rev", "batched")
     new_r, old_r = each("this", "rollout"), each("rev", "rollout")
+    new_t, old_t = each("this", "tangent"), each("rev", "tangent")
     commit = (env.get("commit") or "?")[:7] + (" (uncommitted changes)" if env.get("dirty")
                                                else "")
     head = (f"One run of `python benchmarks/side_by_side.py {rev['name']}` on "
@@ -244,13 +245,18 @@ def format_side_by_side(doc: dict) -> str:
             f"conditions x {doc['options']['batch_steps']} control steps over "
             f"{doc['options']['devices']} XLA:CPU devices; one rollout: the reference engine's "
             f"`evaluate` of the paper's hybrid scenario, {doc['options']['rollout_steps']:,} "
-            f"control steps. MuJoCo's rows are physics only (no controller, ball or metrics), "
+            f"control steps; its tangent: the same with its margin's forward-mode derivative "
+            f"along the vibration's amplitude, as `jb.boundary` runs it. MuJoCo's rows are physics only (no controller, ball or metrics), "
             f"{doc['options']['mujoco_batch']:,} x {doc['options']['mujoco_steps']:,} steps. "
-            f"Every reading: `benchmarks/side_by_side.json`.")
+            f"Every reading: `benchmarks/side_by_side.json`; this table, rendered from it: "
+            f"`benchmarks/side_by_side.md`.")
     rows = [["batched, this commit", _spread(new_b, _n), ratio(new_b, old_b) + " the earlier"],
             ["batched, earlier commit", _spread(old_b, _n), ""],
             ["one rollout, this commit", _spread(new_r, _n), ratio(new_r, old_r) + " the earlier"],
             ["one rollout, earlier commit", _spread(old_r, _n), ""],
+            ["one rollout's tangent (`jb.boundary`), this commit", _spread(new_t, _n),
+             ratio(new_t, old_t) + " the earlier"],
+            ["one rollout's tangent, earlier commit", _spread(old_t, _n), ""],
             ["batched over one rollout, this commit", "", ratio(new_b, new_r)],
             ["compile: batched / one rollout, this commit",
              f"{_spread(each('this', 'batched', 'compile_s'), lambda x: f'{x:.1f}')} s / "
