@@ -5,8 +5,8 @@ says little. This alternates them, each figure in a fresh process: per round the
 engine (``bench.batch_rows``: B = 1,024 over 2 XLA:CPU devices, 200 steps, float64, each
 checkout's own command-line set-up, ``cli.configure_jax``, as its ``jaxbiman sweep`` runs a
 batch) and one reference rollout of the paper's hybrid scenario (``evaluate``, 4,800 steps, one
-device) and its forward-mode derivative along the vibration's amplitude (the rollout that
-``jb.boundary`` runs) on the earlier commit (a ``git worktree``) and on this checkout, then MuJoCo's rows
+device) and the forward-mode derivative of its position error along the vibration's amplitude
+(``jb.boundary`` runs the margin's so; the earlier commit has no margin) on the earlier commit (a ``git worktree``) and on this checkout, then MuJoCo's rows
 (``mujoco_rows``, 1,024 x 1,000 steps, 1 and 2 threads) on this checkout.
 
     python benchmarks/side_by_side.py REV [--rounds 2] [--json benchmarks/side_by_side.json]
@@ -68,7 +68,7 @@ TANGENT = ("import json, jax, jax.numpy as jnp\njax.config.update('jax_enable_x6
            "from jaxbiman.bench.timing import compile_timed, timeit\n"
            "sc = jb.paper_scenario('hybrid_external')\n"
            "margin = lambda s, a: jb.evaluate(s.replace(vibration__amplitude=a), "
-           "engine='reference').margin\n"
+           "engine='reference').rms_position_error_m.sum()\n"
            "fn = jax.jit(lambda s: jax.jvp(lambda a: margin(s, a), (s.vibration.amplitude,), "
            "(jnp.ones(()),)))\n"
            "compiled, c = compile_timed(fn, sc)\n"

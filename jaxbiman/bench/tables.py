@@ -245,8 +245,9 @@ def format_side_by_side(doc: dict) -> str:
             f"conditions x {doc['options']['batch_steps']} control steps over "
             f"{doc['options']['devices']} XLA:CPU devices; one rollout: the reference engine's "
             f"`evaluate` of the paper's hybrid scenario, {doc['options']['rollout_steps']:,} "
-            f"control steps; its tangent: the same with its margin's forward-mode derivative "
-            f"along the vibration's amplitude, as `jb.boundary` runs it. MuJoCo's rows are physics only (no controller, ball or metrics), "
+            f"control steps; its tangent: the same with the forward-mode derivative of its "
+            f"position error along the vibration's amplitude (`jb.boundary` runs the margin's "
+            f"so; the earlier commit has no margin). MuJoCo's rows are physics only (no controller, ball or metrics), "
             f"{doc['options']['mujoco_batch']:,} x {doc['options']['mujoco_steps']:,} steps. "
             f"Every reading: `benchmarks/side_by_side.json`; this table, rendered from it: "
             f"`benchmarks/side_by_side.md`.")
