@@ -34,6 +34,8 @@ Numbers that are parameters of the paper or of a scenario, not results, are in `
 with their unit or context, each with why. No JAX: the test reads text files only.
 """
 
+import importlib.util
+import json
 import re
 import subprocess
 from decimal import ROUND_HALF_EVEN, ROUND_HALF_UP, Decimal, InvalidOperation
@@ -362,3 +364,34 @@ def test_the_check_finds_what_it_should():
     quotient = blocks("README.md", "rose 12× (283 → 3,472 N), not 13×")[0]
     ratio, low, high, wrong = results(quotient)
     assert ratio.quotient_of([low, high]) and not wrong.quotient_of([low, high])
+
+
+def test_performance_headline_is_rendered_from_its_run():
+    """docs/PERFORMANCE.md's side-by-side block and benchmarks/side_by_side.md are the
+    rendering of benchmarks/side_by_side.json by ``format_side_by_side``, not typed by hand,
+    and the run names its commit and CPU."""
+    spec = importlib.util.spec_from_file_location(
+        "bench_tables", ROOT / "jaxbiman" / "bench" / "tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)   # the module alone: no JAX
+    doc = json.loads((ROOT / "benchmarks" / "side_by_side.json").read_text(encoding="utf-8"))
+    env = doc["environment"]
+    assert re.fullmatch(r"[0-9a-f]{40}", env.get("commit") or ""), "the run names no commit"
+    assert re.fullmatch(r"[0-9a-f]{40}", doc["rev"]["commit"]), "the earlier commit is unnamed"
+    assert env.get("processor"), "the run names no CPU"
+    assert env.get("dirty") is False, "the run measured uncommitted code"
+    for commit in (env["commit"], doc["rev"]["commit"]):
+        known = subprocess.run(["git", "-C", str(ROOT), "merge-base", "--is-ancestor", commit,
+                                "HEAD"], capture_output=True)
+        assert known.returncode == 0, f"the run's commit {commit[:7]} is not in this history"
+    expected = tables.format_side_by_side(doc)
+    page = (ROOT / "docs" / "PERFORMANCE.md").read_text(encoding="utf-8")
+    begin = "<!-- side-by-side: begin (written by benchmarks/side_by_side.py) -->\n"
+    end = "<!-- side-by-side: end -->"
+    assert begin in page and end in page, "docs/PERFORMANCE.md lost its side-by-side markers"
+    block = page.split(begin, 1)[1].split(end, 1)[0]
+    assert block == expected, ("docs/PERFORMANCE.md's headline differs from "
+                               "benchmarks/side_by_side.json: run "
+                               "`python benchmarks/side_by_side.py --render`")
+    md = (ROOT / "benchmarks" / "side_by_side.md").read_text(encoding="utf-8")
+    assert md.endswith(expected), "benchmarks/side_by_side.md differs from its JSON"
