@@ -6,7 +6,8 @@ engine (``bench.batch_rows``: B = 1,024 over 2 XLA:CPU devices, 200 steps, float
 checkout's own command-line set-up, ``cli.configure_jax``, as its ``jaxbiman sweep`` runs a
 batch) and one reference rollout of the paper's hybrid scenario (``evaluate``, 4,800 steps, one
 device) and the forward-mode derivative of its position error along the vibration's amplitude
-(``jb.boundary`` runs the margin's so; the earlier commit has no margin) on the earlier commit (a ``git worktree``) and on this checkout, then MuJoCo's rows
+(``jb.boundary`` runs the margin's so; the earlier commit has no margin) on the earlier commit
+(a ``git worktree``) and on this checkout, then MuJoCo's rows
 (``mujoco_rows``, 1,024 x 1,000 steps, 1 and 2 threads) on this checkout.
 
     python benchmarks/side_by_side.py REV [--rounds 2] [--json benchmarks/side_by_side.json]

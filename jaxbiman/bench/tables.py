@@ -247,7 +247,8 @@ def format_side_by_side(doc: dict) -> str:
             f"`evaluate` of the paper's hybrid scenario, {doc['options']['rollout_steps']:,} "
             f"control steps; its tangent: the same with the forward-mode derivative of its "
             f"position error along the vibration's amplitude (`jb.boundary` runs the margin's "
-            f"so; the earlier commit has no margin). MuJoCo's rows are physics only (no controller, ball or metrics), "
+            f"so; the earlier commit has no margin). MuJoCo's rows are physics only (no "
+            f"controller, ball or metrics), "
             f"{doc['options']['mujoco_batch']:,} x {doc['options']['mujoco_steps']:,} steps. "
             f"Every reading: `benchmarks/side_by_side.json`; this table, rendered from it: "
             f"`benchmarks/side_by_side.md`.")
