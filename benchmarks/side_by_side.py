@@ -55,15 +55,17 @@ def run(code: str, path: pathlib.Path):
     raise RuntimeError((res.stderr.strip().splitlines() or ["failed"])[-1])
 
 
+#: the tail of ROLLOUT and TANGENT: compile ``fn`` on ``sc``, time it, print the JSON line.
+TIMED = ("compiled, c = compile_timed(fn, sc)\n"
+         "t = timeit(compiled, sc, repeats=5, budget_s=10.0)\n"
+         "print('JSON' + json.dumps({'compile_s': c, 'median_s': t['median_s'], "
+         "'steps_per_s': sc.n_steps * sc.substeps / t['median_s']}))\n")
 ROLLOUT = ("import json, jax\njax.config.update('jax_enable_x64', True)\n"
            "import jaxbiman as jb\n"
            "from jaxbiman.bench.timing import compile_timed, timeit\n"
            "sc = jb.paper_scenario('hybrid_external')\n"
            "fn = jax.jit(lambda s: jb.evaluate(s, engine='reference'))\n"
-           "compiled, c = compile_timed(fn, sc)\n"
-           "t = timeit(compiled, sc, repeats=5, budget_s=10.0)\n"
-           "print('JSON' + json.dumps({'compile_s': c, 'median_s': t['median_s'], "
-           "'steps_per_s': sc.n_steps * sc.substeps / t['median_s']}))\n")
+           + TIMED)
 TANGENT = ("import json, jax, jax.numpy as jnp\njax.config.update('jax_enable_x64', True)\n"
            "import jaxbiman as jb\n"
            "from jaxbiman.bench.timing import compile_timed, timeit\n"
@@ -72,10 +74,7 @@ TANGENT = ("import json, jax, jax.numpy as jnp\njax.config.update('jax_enable_x6
            "engine='reference').rms_position_error_m.sum()\n"
            "fn = jax.jit(lambda s: jax.jvp(lambda a: error(s, a), (s.vibration.amplitude,), "
            "(jnp.ones(()),)))\n"
-           "compiled, c = compile_timed(fn, sc)\n"
-           "t = timeit(compiled, sc, repeats=5, budget_s=10.0)\n"
-           "print('JSON' + json.dumps({'compile_s': c, 'median_s': t['median_s'], "
-           "'steps_per_s': sc.n_steps * sc.substeps / t['median_s']}))\n")
+           + TIMED)
 OPTIONS = {"batch": 1024, "batch_steps": 200, "devices": 2, "rollout_steps": 4800,
            "mujoco_batch": 1024, "mujoco_steps": 1000, "dtype": "float64"}
 PERFORMANCE = ROOT / "docs" / "PERFORMANCE.md"

@@ -466,6 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .arms import ARMS
     from .simulate import ENGINES
 
+    engines = [e for e in ENGINES if e != "auto"]  # the ones a batched call names itself
     p = _Parser(
         prog="jaxbiman", formatter_class=_HELP,
         description="Differentiable JAX simulator of biomimetic hybrid adaptive control of two "
@@ -513,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     _timing_options(sw)
     sw.add_argument("--chunk", type=_positive_int, default=256,
                     help="conditions per compiled call")
-    sw.add_argument("--engine", default="fast", choices=[e for e in ENGINES if e != "auto"],
+    sw.add_argument("--engine", default="fast", choices=engines,
                     help="the batched kernels, or the reference step (same numbers; compiles "
                          "faster, runs slower per step; see docs/PERFORMANCE.md)")
     sw.add_argument("--metric", default="rms_tracking_error", choices=_summary_metrics(),
@@ -577,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     bo.add_argument("--tol", type=_positive_float, default=None,
                     help="bracket width at which a point is done (default: (HI - LO) / 1000)")
     _timing_options(bo)
-    bo.add_argument("--engine", default="reference", choices=[e for e in ENGINES if e != "auto"],
+    bo.add_argument("--engine", default="reference", choices=engines,
                     help="engine of the batched margin and its derivative (the reference's "
                          "forward mode compiles and runs faster; see docs/BOUNDARY.md)")
     bo.add_argument("--sensitivity", action="store_true",

@@ -435,6 +435,7 @@ def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = 
     far bold; a sparse dotted line marks ``equal_budget``. Each line kind is in the legend."""
     fig, ax = plt.subplots(figsize=(6, 3.8), constrained_layout=True)
     methods = list(dict.fromkeys(r["method"] for r in runs))
+    iterates_drawn = False
     for k, method in enumerate(methods):
         mine = [r for r in runs if r["method"] == method]
         best = [np.minimum.accumulate(r["cost_history"]) for r in mine]
@@ -443,11 +444,11 @@ def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = 
             if not np.array_equal(b, r["cost_history"]):
                 ax.plot(r["budget_history"], r["cost_history"], ":", color=f"C{k}", lw=0.6,
                         alpha=0.3)
+                iterates_drawn = True
         ax.plot(mine[0]["budget_history"], np.mean(best, axis=0), "-o", color=f"C{k}", ms=3,
                 lw=2, label=f"{method} (mean of {len(mine)} runs)")
     ax.plot([], [], "-", color="0.4", lw=0.7, label="one run: best so far")
-    if any(not np.array_equal(np.minimum.accumulate(r["cost_history"]), r["cost_history"])
-           for r in runs):
+    if iterates_drawn:
         ax.plot([], [], ":", color="0.4", lw=0.6, label="one run: current iterate")
     if equal_budget is not None:
         ax.axvline(equal_budget, color="k", ls=(0, (1, 3)), lw=1, label="equal budget")
