@@ -361,9 +361,10 @@ def _tune(args) -> int:
     full = _base_scenario(args) if overrides else base
     if args.train is not None:
         return _tune_robust(args, base, full)
-    for flag in ("heldout", "compare", "cvar"):
+    for flag in ("heldout", "compare", "cvar", "reject", "effort_limit", "linesearch"):
         if getattr(args, flag) is not None:
-            raise UsageError(f"--{flag} needs --train (the batch of conditions to tune over)")
+            raise UsageError(f"--{flag.replace('_', '-')} needs --train (the batch of "
+                             f"conditions to tune over)")
     res = tune(base, args.param, steps=args.updates, learning_rate=args.lr,
                progress=progress.printer())
     out = Path(args.out)
@@ -397,11 +398,15 @@ def _tune_robust(args, base, full) -> int:
 
     train, train_spec = args.train
     objective = RobustObjective(base, args.param, train, cvar=args.cvar,
-                                effort_weight=args.effort_weight, engine=args.engine)
+                                effort_weight=args.effort_weight, engine=args.engine,
+                                effort_limit=args.effort_limit)
+    compared = set(args.compare or [])
     heldout = {spec: conditions for conditions, spec in args.heldout or []}
     show = progress.printer()  # compare checks each held-out set against train first
     study = compare(objective, heldout, steps=args.updates, learning_rate=args.lr,
-                    cma=args.compare == "cma", cma_budget_factor=args.cma_budget,
+                    cma="cma" in compared, cma_budget_factor=args.cma_budget,
+                    hybrid={} if "hybrid" in compared else None, reject=args.reject,
+                    linesearch=args.linesearch,
                     population=args.population, sigma=args.sigma, seed=args.seed,
                     progress=show)
     show.close()
@@ -465,6 +470,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .adaptation import FORMS
     from .arms import ARMS
     from .simulate import ENGINES
+    from .tuning import LINESEARCHES
 
     engines = [e for e in ENGINES if e != "auto"]  # the ones a batched call names itself
     p = _Parser(
@@ -534,8 +540,21 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--heldout", type=_parse_conditions, action="append", default=None,
                     metavar="SPEC", help="held-out conditions (as --train, disjoint from it) "
                     "on which paper and tuned gains are compared (repeatable)")
-    tu.add_argument("--compare", choices=["cma"], default=None,
-                    help="also tune by CMA-ES (evosax) at the gradient's budget")
+    tu.add_argument("--compare", choices=["cma", "hybrid"], action="append", default=None,
+                    help="also tune by CMA-ES (evosax) at the gradient's budget (cma), or by "
+                         "gradient descent on a third of it and CMA-ES from its best iterate "
+                         "on the rest (hybrid; repeatable)")
+    tu.add_argument("--reject", type=_positive_float, default=None, metavar="FRACTION",
+                    help="with --train: step rejection, an iterate this fraction costlier "
+                         "than the run's best is undone and the step halved")
+    tu.add_argument("--linesearch", choices=list(LINESEARCHES), default=None,
+                    help="with --train: a line search along each update, --lr its largest "
+                         "step (backtracking: Adam's direction, Armijo; lbfgs: L-BFGS, zoom), "
+                         "every trial counted in the budget")
+    tu.add_argument("--effort-limit", type=_positive_float, default=None, metavar="X",
+                    help="with --train: cap each condition's effort rate at X times the "
+                         "initial gains' there (a barrier in the robust cost; combine with "
+                         "--effort-weight 0 to make effort a constraint only)")
     tu.add_argument("--cma-budget", type=_positive_float, default=1.0, metavar="X",
                     help="CMA-ES budget as a multiple of the gradient run's")
     tu.add_argument("--population", type=_positive_int, default=None,
@@ -563,7 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--out", default="out/tune",
                     help="output folder: tuned.json (the gains, for sweep --gains or "
                          "Scenario.with_gains), tuned_scenario.json, cost.png; with --train "
-                         "also heldout.md/json and, with --compare cma, tuned_cma.json")
+                         "also heldout.md/json and, with --compare, tuned_cma.json or "
+                         "tuned_hybrid.json")
     tu.set_defaults(func=_tune, parser=tu)
     bo = sub.add_parser("boundary", help="trace the success boundary: the critical value of one "
                         "parameter at each point of a grid (root-finding on the failure "

@@ -79,9 +79,10 @@ def tune_cma(objective: RobustObjective, *, generations: int = 20,
 def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
                   population: int | None = None, sigmas=(0.3,), seeds=(0,),
                   trains: dict | None = None, sigma_max: float | None = None,
-                  progress=None) -> list[TuneResult]:
+                  starts: dict | None = None, progress=None) -> list[TuneResult]:
     """R independent CMA-ES runs on ``objective`` at once (one batched call per generation
-    over R x P x B rollouts): run r starts at the initial gains with step ``sigmas[r]``,
+    over R x P x B rollouts): run r starts at ``starts`` (``{path: (R, ...)}`` log-gains, e.g.
+    a gradient descent's best iterates; default the initial gains) with step ``sigmas[r]``,
     samples with ``seeds[r]`` and trains on ``trains`` (``{path: (R, B)}``; default the
     objective's conditions).
 
@@ -126,23 +127,32 @@ def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
     if {np.shape(v)[0] for v in trains.values()} != {n_runs}:
         raise ValueError(f"tune_cma_runs: {n_runs} run(s), but the training draws' leading "
                          f"axes are {[np.shape(v)[0] for v in trains.values()]}")
+    caps = None if objective.effort_limit is None else jax.jit(objective.effort_caps)(trains)
+    if starts is None:
+        mean0 = jnp.zeros((n_runs,) + flat0.shape, dtype)
+    else:
+        starts = objective.clip({p: jnp.asarray(starts[p], dtype) for p in theta0})
+        mean0 = jax.vmap(lambda t: ravel_pytree(t)[0])(starts) - flat0
+        if mean0.shape[0] != n_runs:
+            raise ValueError(f"tune_cma_runs: {n_runs} run(s), but starts hold "
+                             f"{mean0.shape[0]}")
     cma_es = _evosax()
     es = cma_es(population_size=population, solution=jnp.zeros_like(flat0))
     params = es.default_params.replace(std_max=float(sigma_max))
     lo_z, hi_z = low - flat0, high - flat0  # the box in offsets from the initial gains
 
-    def generation(key, state, train):
+    def generation(key, state, train, cap):
         k_ask, k_tell = jax.random.split(key)
         z, state = es.ask(k_ask, state, params)
         z = jnp.clip(z, lo_z, hi_z)  # repair: evaluate and tell the projected candidates
         thetas = jax.vmap(lambda zi: unravel(flat0 + zi))(z)
-        fitness = objective.population(thetas, train)
+        fitness = objective.population(thetas, train, cap)
         state, _ = es.tell(k_tell, z, fitness, state, params)
         return state, thetas, fitness
 
-    def init(key, sigma):  # a step size above the cap starts at the cap
+    def init(key, mean, sigma):  # a step size above the cap starts at the cap
         sigma = jnp.minimum(sigma, params.std_max)
-        return es.init(key, jnp.zeros_like(flat0), params.replace(std_init=sigma))
+        return es.init(key, mean, params.replace(std_init=sigma))
 
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     keys, k_init = (jnp.stack(k) for k in zip(*(jax.random.split(k) for k in keys),
@@ -151,24 +161,26 @@ def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
         progress(f"compiling one CMA-ES generation ({n_runs} run(s) x {population} x "
                  f"{objective.conditions} rollouts x {objective.base.n_steps} steps) ...")
     t0 = time.perf_counter()
-    state = jax.jit(jax.vmap(init))(k_init, jnp.asarray(sigmas, dtype))
-    step = jax.jit(jax.vmap(generation)).lower(keys, state, trains).compile()
-    first = jax.jit(jax.vmap(objective.cost, in_axes=(None, 0))).lower(theta0, trains).compile()
+    state = jax.jit(jax.vmap(init))(k_init, mean0, jnp.asarray(sigmas, dtype))
+    step = jax.jit(jax.vmap(generation)).lower(keys, state, trains, caps).compile()
+    starts_theta = jax.vmap(lambda z: unravel(flat0 + z))(mean0)
+    first = jax.jit(jax.vmap(objective.cost)).lower(starts_theta, trains, caps).compile()
     compile_seconds = time.perf_counter() - t0
     if progress:
         progress(f"compiled in {compile_seconds:.1f} s")
 
     t0 = time.perf_counter()
-    start = np.asarray(first(theta0, trains))
+    start = np.asarray(first(starts_theta, trains, caps))
     best_cost = start.copy()
-    best = [theta0] * n_runs
+    best = [{p: v[r] for p, v in starts_theta.items()} for r in range(n_runs)]
     costs, means, stds = [start.copy()], [start.copy()], [np.asarray(state.std)]
-    history = {p: [np.stack([np.asarray(get_path(objective.base, p))] * n_runs)]
-               for p in theta0}  # the initial gains exactly, not exp(log(g))
+    history = ({p: [np.stack([np.asarray(get_path(objective.base, p))] * n_runs)]
+                for p in theta0} if starts is None  # the initial gains exactly, not exp(log g)
+               else {p: [np.exp(np.asarray(v))] for p, v in starts_theta.items()})
     for g in range(generations):
         splits = jax.vmap(jax.random.split)(keys)
         keys, sub = splits[:, 0], splits[:, 1]
-        state, thetas, fitness = step(sub, state, trains)
+        state, thetas, fitness = step(sub, state, trains, caps)
         fitness = np.asarray(fitness)  # (R, P)
         if not np.all(np.isfinite(fitness)):
             raise FloatingPointError(f"tune_cma: non-finite cost in generation {g}")

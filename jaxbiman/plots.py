@@ -17,7 +17,8 @@ from .animation import animate, save_gif
 __all__ = ["fig_tracking", "fig_task_adaptation", "fig_tracking_norm", "fig_adaptation_compare",
            "fig_joint_adaptation", "fig_sweep", "fig_sweep_maps", "sweep_grid", "MAP_METRICS",
            "TASK_COLOURS", "axis_label", "fig_tuning_cost", "fig_tuning_runs", "fig_pareto",
-           "fig_gain_changes", "fig_boundary", "animate", "save_gif"]
+           "fig_gain_changes", "fig_boundary", "animate", "save_gif", "fig_heldout_budget",
+           "fig_effort_front", "fig_cost_profiles"]
 
 #: x, y, z blue, green, red; roll, pitch, yaw cyan, purple, orange (as in Fig. 5).
 TASK_COLOURS = ["tab:blue", "tab:green", "tab:red", "c", "tab:purple", "tab:orange"]
@@ -408,8 +409,7 @@ def fig_pareto(rows: list):
                   key=lambda r: r["tuned"]["mean_effort"])
     e = np.array([r["tuned"]["mean_effort"] for r in done], float)
     m = np.array([r["tuned"]["mean_error_mm"] for r in done], float)
-    front = np.array([not np.any((e <= e[i]) & (m <= m[i]) & ((e < e[i]) | (m < m[i])))
-                      for i in range(len(done))], bool)
+    front = _front(e, m)
     if front.any():
         ax.plot(e[front], m[front], "-o", color="C0", label="tuned (non-dominated)")
     if (~front).any():
@@ -456,6 +456,94 @@ def fig_tuning_runs(runs: list, equal_budget: float | None = None, title: str = 
     ax.set_ylabel("training cost (≈ mm)")
     ax.set_yscale("log")
     ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _front(x, y):
+    """Mask of the non-dominated points of (x, y), both minimised."""
+    return np.array([not np.any((x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i])))
+                     for i in range(len(x))], bool)
+
+
+def fig_heldout_budget(runs: list, budget: float, paper: dict, methods: dict):
+    """Held-out mean RMS pose error against budget, one panel per held-out group: for each
+    method (``methods``: {label: the runs' method names at the budget fractions}) the mean
+    over its runs at each fraction of ``budget`` with a bar of one sample standard deviation;
+    ``paper`` ({group: heldout row}) is the paper gains' level, dashed. ``runs`` is a
+    :func:`jaxbiman.tuning_study.replicate` ``runs`` list (each with its ``fraction``)."""
+    groups = list(paper)
+    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 3.8),
+                             constrained_layout=True, squeeze=False)
+    for ax, group in zip(axes[0], groups, strict=True):
+        for k, (label, names) in enumerate(methods.items()):
+            xs, ms, ss = [], [], []
+            for name in names:
+                mine = [r["heldout"][group]["mean_error_mm"] for r in runs
+                        if r["method"] == name]
+                mine = [m for m in mine if m is not None]
+                if not mine:
+                    continue
+                frac = next(r["fraction"] for r in runs if r["method"] == name)
+                xs.append(frac * budget)
+                ms.append(np.mean(mine))
+                ss.append(np.std(mine, ddof=1) if len(mine) > 1 else 0.0)
+            ax.errorbar(np.asarray(xs) * (1 + 0.015 * (k - 1)), ms, yerr=ss, fmt="-o", ms=4,
+                        capsize=3, color=f"C{k}", label=label)
+        ax.axhline(paper[group]["mean_error_mm"], color="k", ls="--", lw=1,
+                   label="paper gains")
+        ax.set_title(group, fontsize=9)
+        ax.set_xlabel("budget (forward-step equivalents)")
+        ax.set_ylabel("held-out mean RMS pose error (mm)")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    return fig
+
+
+def fig_effort_front(fronts: dict, group: str):
+    """Error-effort front of :func:`jaxbiman.tuning_study.pareto_limits` rows per method
+    (``fronts``: {label: rows}) on the held-out ``group``: mean RMS pose error (mm) against
+    mean effort relative to the paper gains', each point labelled with its effort cap; only
+    the non-dominated points of a method are joined, a dominated one is drawn hollow."""
+    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    for k, (label, rows) in enumerate(fronts.items()):
+        rows = [r for r in rows if r["tuned"][group]["mean_error_mm"] is not None]
+        rows.sort(key=lambda r: r["tuned"][group]["mean_effort"])
+        e = np.array([r["tuned"][group]["mean_effort"] / r["initial"][group]["mean_effort"]
+                      for r in rows], float)
+        m = np.array([r["tuned"][group]["mean_error_mm"] for r in rows], float)
+        front = _front(e, m)
+        ax.plot(e[front], m[front], "-o", color=f"C{k}", label=f"{label} (non-dominated)")
+        if (~front).any():
+            ax.plot(e[~front], m[~front], "o", mfc="none", color=f"C{k}",
+                    label=f"{label} (dominated)")
+        for r, x, y in zip(rows, e, m, strict=True):
+            ax.annotate(f"cap {r['effort_limit']:g}x", (x, y), fontsize=7, xytext=(4, 4),
+                        textcoords="offset points", color=f"C{k}")
+    first = next(iter(fronts.values()))[0]["initial"][group]
+    ax.plot([1.0], [first["mean_error_mm"]], "k*", ms=10, label="paper gains")
+    ax.set_xlabel("mean effort / the paper gains' mean effort")
+    ax.set_ylabel("mean RMS pose error (mm)")
+    ax.set_title(group, fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_cost_profiles(checks: dict):
+    """Training cost along the unit descent direction, f(theta + t d) against t (log-units),
+    for :func:`jaxbiman.tuning_study.gradient_check` results ``{label: check}``; beside each
+    the tangent line of its autodiff slope at t = 0."""
+    fig, ax = plt.subplots(figsize=(6, 3.8), constrained_layout=True)
+    for k, (label, c) in enumerate(checks.items()):
+        t = np.asarray(c["profile_t"], float)
+        ax.plot(t, c["profile_cost"], "-o", ms=2.5, color=f"C{k}", label=label)
+        ax.plot(t, c["cost"] + c["slope_ad"] * t, ":", color=f"C{k}", lw=1)
+    ax.plot([], [], ":", color="0.4", label="autodiff slope at t = 0")
+    ax.set_xlabel("t, distance along the descent direction (log-units)")
+    ax.set_ylabel("training cost")
+    ax.set_yscale("log")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

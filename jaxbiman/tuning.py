@@ -26,7 +26,8 @@ __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity",
            "with_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
-           "EFFORT_WEIGHT", "FAILURE_PENALTY"]
+           "EFFORT_WEIGHT", "FAILURE_PENALTY", "effort_rate", "EFFORT_CAP_WIDTH",
+           "LINESEARCHES"]
 
 
 #: m: the tracking term of the tuning costs is the pose error in units of this (1 mm), so a
@@ -158,7 +159,8 @@ def _where_runs(mask, a, b):
 
 
 def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, log_bounds: dict,
-             progress, compiling: str, label: str = "cost", args=(), reject: float | None = None):
+             progress, compiling: str, label: str = "cost", args=(), reject: float | None = None,
+             value_fn=None, done=None):
     """R independent descents at once: ``theta`` holds R runs' log-gains (leading axis R),
     ``value_and_grad(theta, *args)`` maps them to ((R,) costs, gradients; ``args`` are data
     such as training conditions, passed as arguments so that they are not baked into the
@@ -171,7 +173,13 @@ def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, 
     measured there), its optimiser state starts afresh and its step is halved. Nothing is
     evaluated twice, so the budget is the same. Returns ``(theta, costs (steps + 1, R), history
     {path: (steps + 1, R, ...)}, seconds, compile_seconds, trace)``; ``trace`` holds
-    ``rejected`` (steps + 1, R) and ``scale`` (steps + 1, R), the step factor in force."""
+    ``rejected`` (steps + 1, R) and ``scale`` (steps + 1, R), the step factor in force.
+
+    With ``value_fn`` (``(theta of one run, *args of that run) -> cost``), ``opt`` is an optax
+    line search (``GradientTransformationExtraArgs``): each run's update gets its value,
+    gradient and ``value_fn``, and ``trace`` also holds ``linesearch`` (steps + 1, R), the
+    cost evaluations the search made before each point (0 at the start). ``done(i,
+    linesearch so far (i + 1, R))`` True ends the descent after point i (e.g. a spent budget)."""
     if progress:
         progress(compiling)
     t0 = time.perf_counter()
@@ -184,14 +192,22 @@ def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, 
         theta.values()))),)))
 
     @jax.jit
-    def update(grad, state, theta, scales):
-        updates, state = jax.vmap(opt.update)(grad, state, theta)
+    def update(grad, state, theta, scales, value, *args):
+        if value_fn is None:
+            updates, state = jax.vmap(opt.update)(grad, state, theta)
+        else:
+            def one(g, st, th, v, *a):
+                return opt.update(g, st, th, value=v, grad=g,
+                                  value_fn=lambda x: value_fn(x, *a))
+
+            updates, state = jax.vmap(one)(grad, state, theta, value, *args)
         updates = jax.tree_util.tree_map(lambda u: _per_run(scales, u), updates)
         return _clip(optax.apply_updates(theta, updates), log_bounds), state
 
     fresh = jax.vmap(opt.init)(theta)
     state = fresh
     costs, history, rejected, scale_log = [], {p: [] for p in theta}, [], []
+    searched = [np.zeros(len(scale), int)]
     best = None
     t0 = time.perf_counter()
     for i in range(steps + 1):
@@ -220,7 +236,7 @@ def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, 
             note = f", {int(bad.sum())} rejected" if bad.any() else ""
             progress(f"step {i:3d}/{steps}: {label} {text}{note}  ({elapsed:.1f} s, about "
                      f"{left:.0f} s left)")
-        if i == steps:
+        if i == steps or (done is not None and done(i, np.stack(searched))):
             break
         if bad.any():  # back to the best iterate, afresh, with half the step
             theta = _where_runs(bad, best[1], theta)
@@ -233,8 +249,13 @@ def _descend(who: str, value_and_grad, theta: dict, *, steps: int, opt, scales, 
         if not finite.all():
             raise FloatingPointError(f"{who}: non-finite gradient at step {i} (run(s) "
                                      f"{np.flatnonzero(~finite).tolist()})")
-        theta, state = update(grad, state, theta, jnp.asarray(scale, dtype))
+        theta, state = update(grad, state, theta, jnp.asarray(scale, dtype),
+                              jnp.asarray(value, dtype), *args)
+        searched.append(np.zeros(len(scale), int) if value_fn is None else np.asarray(
+            optax.tree_utils.tree_get(state, "num_linesearch_steps")))
     trace = {"rejected": np.stack(rejected), "scale": np.stack(scale_log)}
+    if value_fn is not None:
+        trace["linesearch"] = np.stack(searched)
     return (theta, np.stack(costs), {p: np.stack(v) for p, v in history.items()},
             time.perf_counter() - t0, compile_seconds, trace)
 
@@ -376,8 +397,19 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
 # --------------------------------------------------------------------------- robust tuning
 
 
+def effort_rate(summary: Summary):
+    """Effort per second of live time, both arms: sum(effort) / duration, N^2 m^2 / s."""
+    return jnp.sum(summary.effort) / jnp.maximum(summary.duration_s, 1e-9)
+
+
+#: log-units: width of the effort cap's barrier (:func:`robust_cost`): the barrier is 5 % of its
+#: value at the cap 0.15 log-units (14 %) below it.
+EFFORT_CAP_WIDTH = 0.05
+
+
 def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = EFFORT_WEIGHT,
-                barrier_weight: float = 10.0, barrier_width: float = 0.01):
+                barrier_weight: float = 10.0, barrier_width: float = 0.01,
+                effort_cap=None):
     """Cost of one rollout for tuning over many conditions: :func:`tracking_cost` (the pose
     error in mm, which no gain can redefine) + ``effort_weight`` x effort per second + smooth
     barriers on the limits + :data:`FAILURE_PENALTY` per unit of horizon lost to a failure.
@@ -389,15 +421,24 @@ def robust_cost(summary: Summary, sc: Scenario, *, effort_weight: float = EFFORT
     from a drop before it happens, and a run that still fails keeps a non-zero gradient. (The
     paper's hands start at 0.96 x 2r, so the hand-distance barrier never falls below ~0.18:
     a constant that moves no gradient, about 2 % of the paper gains' cost.)
+
+    ``effort_cap`` (N^2 m^2 / s, a number or traced scalar) makes the effort a constraint as
+    well as, or instead of, a weighted term: ``barrier_weight * log(1 + exp(log(rate / cap) /
+    EFFORT_CAP_WIDTH))`` on the effort rate. Too stiff a gain set sets the arms oscillating
+    long before anything fails (docs/TUNING.md): the effort rate grows 10-100x within a tenth
+    of a log-unit; the cap puts a smooth wall in front of that onset.
     """
     horizon = sc.n_steps * sc.control_dt
     lost = 1.0 - summary.duration_s / horizon
-    effort_rate = jnp.sum(summary.effort) / jnp.maximum(summary.duration_s, 1e-9)
+    rate = effort_rate(summary)
     ratios = (summary.max_hand_distance_m / (2.0 * sc.ball.radius),
               summary.max_joint_speed / sc.limits.max_joint_speed,
               jnp.max(summary.max_position_error_m) / sc.limits.max_position_error)
     barrier = sum(jax.nn.softplus((r - 1.0) / barrier_width) for r in ratios)
-    return (tracking_cost(summary) + effort_weight * effort_rate + barrier_weight * barrier
+    if effort_cap is not None:
+        barrier += jax.nn.softplus(jnp.log(jnp.maximum(rate, 1e-30) / effort_cap)
+                                   / EFFORT_CAP_WIDTH)
+    return (tracking_cost(summary) + effort_weight * rate + barrier_weight * barrier
             + FAILURE_PENALTY * lost)
 
 
@@ -484,6 +525,8 @@ class RobustObjective:
     bounds: dict | None = None  # {path: (low, high)} box for some gains, 0 < low <= gain
     engine: str = "auto"  # simulate.ENGINES; auto: gradient_engine() for descents, fast else
     checkpoint: bool = True  # jax.checkpoint on the scan body: memory flat in the horizon
+    effort_limit: float | None = None  # cap on each condition's effort rate, a multiple of
+    #                                    the initial gains' on that condition (robust_cost)
 
     def __post_init__(self):
         who = "RobustObjective"
@@ -503,6 +546,10 @@ class RobustObjective:
         if not (np.isfinite(self.effort_weight) and self.effort_weight >= 0):
             raise ValueError(f"{who}: effort_weight = {self.effort_weight!r} is out of range: "
                              f"allowed finite >= 0")
+        if self.effort_limit is not None and not (np.isfinite(self.effort_limit)
+                                                  and self.effort_limit > 0):
+            raise ValueError(f"{who}: effort_limit = {self.effort_limit!r} is out of range: "
+                             f"allowed None or finite > 0")
         from .sweep import batched_scenario
 
         batched, in_axes = batched_scenario(self.base, train)
@@ -549,28 +596,66 @@ class RobustObjective:
                              f"conditions are {sorted(self.train)}")
         return _with_conditions(batched, self.base, train), in_axes
 
-    def _rollout_cost(self, sc: Scenario):
+    def _rollout_cost(self, sc: Scenario, cap=None):
         s = evaluate(sc, engine=self.engine, checkpoint=self.checkpoint)
-        return robust_cost(s, sc, effort_weight=self.effort_weight)
+        return robust_cost(s, sc, effort_weight=self.effort_weight, effort_cap=cap)
 
-    def cost(self, theta: dict, train: dict | None = None):
-        """The batch cost at the log-gains ``theta`` on the training conditions ``train``
-        (``{path: (B,) values}`` on the objective's paths, may be traced; default its own)."""
+    def effort_caps(self, train: dict | None = None):
+        """(B,) the effort-rate cap of each training condition, N^2 m^2 / s: ``effort_limit``
+        x the initial gains' effort rate there (a forward batch on ``train``, default the
+        objective's own conditions; leading run axes of ``train`` carry through). None when
+        the objective has no ``effort_limit``."""
+        if self.effort_limit is None:
+            return None
+        if train is not None and np.ndim(next(iter(train.values()))) > 1:
+            return jax.vmap(self.effort_caps)(train)
         batched, in_axes = self._training(train)
-        costs = jax.vmap(self._rollout_cost, in_axes=(in_axes,))(with_gains(batched, theta))
+        rates = jax.vmap(lambda sc: effort_rate(evaluate(sc, engine=self.engine)),
+                         in_axes=(in_axes,))(batched)
+        return self.effort_limit * jax.lax.stop_gradient(rates)
+
+    def _caps(self, train, caps):
+        if self.effort_limit is None or caps is not None:
+            return caps
+        if train is None:  # the objective's own conditions: computed once, kept
+            if "_own_caps" not in self.__dict__:
+                with jax.ensure_compile_time_eval():  # concrete even inside a trace
+                    object.__setattr__(self, "_own_caps",
+                                       np.asarray(jax.jit(self.effort_caps)()))
+            return self.__dict__["_own_caps"]
+        return self.effort_caps(train)
+
+    def cost(self, theta: dict, train: dict | None = None, caps=None):
+        """The batch cost at the log-gains ``theta`` on the training conditions ``train``
+        (``{path: (B,) values}`` on the objective's paths, may be traced; default its own),
+        with ``caps`` ((B,) from :meth:`effort_caps`; computed when needed and not given)."""
+        caps = self._caps(train, caps)
+        batched, in_axes = self._training(train)
+        costs = jax.vmap(self._rollout_cost, in_axes=(in_axes, 0 if caps is not None else None)
+                         )(with_gains(batched, theta), caps)
         return batch_cost(costs, self.cvar)
+
+    def summaries(self, theta: dict, train: dict | None = None) -> Summary:
+        """The (B,)-batched :class:`~jaxbiman.metrics.Summary` of the rollouts at the log-gains
+        ``theta`` on the training conditions (``train`` as for :meth:`cost`)."""
+        batched, in_axes = self._training(train)
+        return jax.vmap(lambda sc: evaluate(sc, engine=self.engine, checkpoint=self.checkpoint),
+                        in_axes=(in_axes,))(with_gains(batched, theta))
 
     def __call__(self, theta: dict):
         """The batch cost at the log-gains ``theta`` (a scalar)."""
         return self.cost(theta)
 
-    def population(self, thetas: dict, train: dict | None = None):
-        """(P,) batch costs of P gain sets ``{path: (P, ...) log-gains}`` (on ``train``, as
-        for :meth:`cost`), as one vmapped call over the P x B rollouts."""
+    def population(self, thetas: dict, train: dict | None = None, caps=None):
+        """(P,) batch costs of P gain sets ``{path: (P, ...) log-gains}`` (on ``train`` with
+        ``caps``, as for :meth:`cost`), as one vmapped call over the P x B rollouts."""
+        caps = self._caps(train, caps)
         batched, in_axes = self._training(train)
         n_pop = next(iter(thetas.values())).shape[0]
         sc, axes = _tile_members(batched, in_axes, thetas, self.conditions)
-        costs = jax.vmap(self._rollout_cost, in_axes=(axes,))(sc).reshape(n_pop, -1)
+        tiled = None if caps is None else jnp.tile(caps, n_pop)
+        costs = jax.vmap(self._rollout_cost, in_axes=(axes, None if caps is None else 0))(
+            sc, tiled).reshape(n_pop, -1)
         return jax.vmap(lambda c: batch_cost(c, self.cvar))(costs)
 
 
@@ -618,7 +703,9 @@ def descend(objective: RobustObjective, *, steps: int = 20, learning_rate: float
 
 def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=(0.05,),
                  starts: dict | None = None, trains: dict | None = None, optimizer=None,
-                 reject: float | None = None, progress=None) -> list[TuneResult]:
+                 reject: float | None = None, linesearch: str | None = None,
+                 linesearch_steps: int = 8, budget: float | None = None,
+                 backward_cost: float = 0.0, progress=None) -> list[TuneResult]:
     """R gradient descents on ``objective`` at once, as one batched ``value_and_grad``: run r
     starts from ``starts`` (``{path: (R, ...)}`` log-gains; default the initial gains), trains
     on ``trains`` (``{path: (R, B)}`` on the objective's condition paths; default its own
@@ -628,10 +715,19 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
     state and gradient clip); batching them only shares the compiled function and the
     vectorised rollouts. ``reject`` (a fraction, e.g. 0.1): an iterate more than that much
     costlier than the run's best is rejected, and the run restarts from its best iterate with
-    half the step (the landscape has cliffs where training conditions start to fail; see
+    half the step (the landscape has steep walls where the arms start to oscillate; see
     ``_descend``). Returns one :class:`TuneResult` per run; its ``scenario`` has the
     best iterate's gains (the lowest training cost measured on the way, as CMA-ES keeps its best
-    candidate: no extra evaluation), its ``cost`` the cost of every iterate."""
+    candidate: no extra evaluation), its ``cost`` the cost of every iterate.
+
+    ``linesearch`` (one of :data:`LINESEARCHES`) replaces the schedule by a line search
+    along each update, at most ``linesearch_steps`` cost evaluations per update, each counted
+    in the run's budget: "backtracking", Adam's direction with optax's backtracking (Armijo)
+    search from at most the run's learning rate (a non-finite cost counts as a failed trial);
+    "lbfgs", optax's L-BFGS with its zoom (strong Wolfe) search, each trial a value and a
+    gradient. Both need the runs to share one learning rate. With ``budget`` (forward-step
+    equivalents, a backward step priced ``backward_cost``) the descent ends early once no
+    run can afford another evaluation."""
     rates = np.atleast_1d(np.asarray(learning_rates, float))
     for lr in rates:
         _check_descent("descend_runs", steps, float(lr), optimizer)
@@ -646,32 +742,80 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
                          f"are {shapes}")
     dtype = jnp.result_type(objective.base.q0)
     trains = {p: jnp.asarray(v, dtype) for p, v in trains.items()}
+    caps = None if objective.effort_limit is None else jax.jit(objective.effort_caps)(trains)
     schedule = optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.1)
     opt = optimizer or optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam(),
                                    optax.scale_by_schedule(schedule), optax.scale(-1.0))
+    scales = rates
+    if linesearch is not None:
+        if linesearch not in LINESEARCHES:
+            raise ValueError(f"descend_runs: linesearch = {linesearch!r} is not allowed: one "
+                             f"of {LINESEARCHES}")
+        if optimizer is not None or reject is not None or len(set(rates.tolist())) != 1:
+            raise ValueError("descend_runs: a linesearch sets its own optimizer and steps: "
+                             "give neither optimizer nor reject, and one learning rate")
+        opt = _linesearch_optimizer(linesearch, float(rates[0]), linesearch_steps)
+        scales = np.ones_like(rates)
     engine = gradient_engine(objective.engine, steps + 1, n_runs * objective.conditions,
                              objective.base.n_steps)
     if engine != objective.engine:
         objective = dataclasses.replace(objective, engine=engine)
     grad_fn = jax.value_and_grad(objective.cost)
+    per = objective.steps_per_evaluation
+
+    def cumulative(searched):  # (K, R) forward and backward steps by each point
+        evaluations = np.arange(1, len(searched) + 1)[:, None]
+        total = np.cumsum(searched, axis=0)
+        searched_backward = total if linesearch == "lbfgs" else np.zeros_like(total)
+        return per * (evaluations + total), per * (evaluations + searched_backward)
+
+    def spent(i, searched):
+        if budget is None:
+            return False
+        forward, backward = cumulative(searched)
+        return bool(np.all(forward[-1] + backward_cost * backward[-1]
+                           + per * (1.0 + backward_cost) > budget))
+
     start = theta
     theta, costs, history, seconds, compile_seconds, trace = _descend(
-        "tune_robust", jax.vmap(grad_fn), theta, args=(trains,), steps=steps, opt=opt,
-        scales=rates, log_bounds=objective.log_bounds, progress=progress, reject=reject,
+        "tune_robust", jax.vmap(grad_fn), theta, args=(trains, caps), steps=steps, opt=opt,
+        scales=scales, log_bounds=objective.log_bounds, progress=progress, reject=reject,
+        value_fn=None if linesearch is None else objective.cost, done=spent,
         compiling=f"compiling the batched gradient ({n_runs} run(s) x {objective.conditions} "
                   f"conditions x {objective.base.n_steps} steps, {engine} engine) ...",
         label="batch cost")
-    done = objective.steps_per_evaluation * np.arange(1, steps + 2)
+    forward, backward = cumulative(trace.get("linesearch", np.zeros((len(costs), n_runs), int)))
     history = _exact_start(history, objective.base, start, objective.theta0())
     best = np.argmin(costs, axis=0)  # (R,) the best iterate of each run
+    method = {None: "adam", "backtracking": "adam+backtracking", "lbfgs": "lbfgs"}[linesearch]
+    method = "adam+reject" if reject is not None else method
     return [TuneResult(objective.base.with_gains({p: v[best[r], r].tolist()
                                                   for p, v in history.items()}), costs[:, r],
                        {p: v[:, r] for p, v in history.items()}, seconds / n_runs,
-                       compile_seconds, forward_steps=done, backward_steps=done,
-                       method="adam" if reject is None else "adam+reject",
+                       compile_seconds, forward_steps=forward[:, r],
+                       backward_steps=backward[:, r], method=method,
                        trace={"learning_rate": trace["scale"][:, r],
-                              "rejected": trace["rejected"][:, r]}, engine=engine)
+                              "rejected": trace["rejected"][:, r],
+                              **({"linesearch": trace["linesearch"][:, r]}
+                                 if "linesearch" in trace else {})}, engine=engine)
             for r in range(n_runs)]
+
+
+#: the line searches of :func:`descend_runs`.
+LINESEARCHES = ("backtracking", "lbfgs")
+
+
+def _linesearch_optimizer(kind: str, learning_rate: float, max_steps: int):
+    """The optax transformation of a :func:`descend_runs` line search (its updates are the
+    step to take: the search has scaled them)."""
+    if kind == "backtracking":
+        return optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam(),
+                           optax.scale(-1.0), optax.scale_by_backtracking_linesearch(
+                               max_backtracking_steps=max_steps,
+                               max_learning_rate=learning_rate, decrease_factor=0.5,
+                               increase_factor=1.5))
+    return optax.lbfgs(memory_size=10, linesearch=optax.scale_by_zoom_linesearch(
+        max_linesearch_steps=max_steps, max_learning_rate=learning_rate))
 
 
 #: the columns of :func:`heldout_table`'s rows besides the counts (all over completed runs).

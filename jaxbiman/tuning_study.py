@@ -25,7 +25,9 @@ from .tuning import RobustObjective, TuneResult, descend, descend_runs, heldout_
 __all__ = ["check_disjoint", "measure_backward_cost", "compare", "pareto", "format_heldout",
            "heldout_line", "format_summary", "write_study", "result_doc", "load_study",
            "random_starts", "replicate", "step_sizes", "aggregate", "format_replicated",
-           "batched_backward_cost", "gradient_check", "merge_studies"]
+           "batched_backward_cost", "gradient_check", "merge_studies", "hybrid_runs",
+           "pareto_limits", "format_effort_front",
+           "fraction_labels", "descent_conditions"]
 
 
 def check_disjoint(base, train: dict, heldout: dict) -> None:
@@ -76,13 +78,18 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
             learning_rate: float = 0.05, cma: bool = True, cma_budget_factor: float = 1.0,
             population: int | None = None, sigma: float = 0.3, seed: int = 0,
             backward_cost: float | None = None, heldout_engine: str = "reference",
-            cma_engine: str | None = None, progress=None) -> dict:
-    """Tune ``objective`` by gradient descent (``steps`` updates) and, with ``cma``, by CMA-ES
-    on ``cma_budget_factor`` times the gradient's budget; compare the paper's (initial),
-    gradient-tuned and CMA-tuned gains on ``heldout`` (``{group: {path: (N,) values}}``, or
-    one ``{path: values}`` set).
+            cma_engine: str | None = None, hybrid: dict | None = None,
+            reject: float | None = None, linesearch: str | None = None,
+            progress=None) -> dict:
+    """Tune ``objective`` by gradient descent (``steps`` updates; ``reject``: step rejection,
+    ``linesearch``: a line search, as for :func:`~jaxbiman.tuning.descend_runs`); with
+    ``cma``, also by CMA-ES on ``cma_budget_factor`` times the gradient's budget; with
+    ``hybrid`` (keyword arguments of :func:`hybrid_runs`, e.g. ``{}``), also by gradient then
+    CMA-ES at the gradient's budget. Compare the paper's (initial) and the tuned gains on
+    ``heldout`` (``{group: {path: (N,) values}}``, or one ``{path: values}`` set).
 
-    Returns a dict: ``gradient`` and ``cma`` (:class:`~jaxbiman.tuning.TuneResult` or None),
+    Returns a dict: ``gradient``, ``cma`` and ``hybrid`` (:class:`~jaxbiman.tuning.TuneResult`
+    or None),
     ``timing`` (:func:`measure_backward_cost`, or ``{"backward_cost": given}``),
     ``equal_budget`` (forward-step equivalents of the gradient run, and CMA-ES's best cost
     within it) and ``heldout`` (``{group: heldout_table}`` of the paper gains, the gradient's,
@@ -100,8 +107,16 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
     else:
         timing = {"backward_cost": float(backward_cost)}
     r = timing["backward_cost"]
-    gradient = descend(objective, steps=steps, learning_rate=learning_rate, progress=progress)
+    (gradient,) = descend_runs(objective, steps=steps, learning_rates=[learning_rate],
+                               reject=reject, linesearch=linesearch, progress=progress)
     budget = float(gradient.budget(r)[-1])
+    hybrid_result = None
+    if hybrid is not None:
+        say(f"gradient, then CMA-ES, at the gradient's budget of {budget:.3g} steps")
+        (hybrid_result,) = hybrid_runs(objective, budget=budget, backward_cost=r,
+                                       learning_rates=[learning_rate], reject=reject,
+                                       seeds=[seed], population=population,
+                                       progress=progress, **hybrid)
     cma_result, within = None, None
     if cma:
         from .cmaes import default_population, generations_for_budget, tune_cma
@@ -120,6 +135,8 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
         at_budget = objective.base.with_gains(
             {p: v[k].tolist() for p, v in cma_result.params.items()})
     scenarios = {"paper gains": objective.base, "gradient (Adam)": gradient.scenario}
+    if hybrid_result is not None:
+        scenarios["Adam, then CMA-ES"] = hybrid_result.scenario
     if cma_result is not None:
         scenarios["CMA-ES at the equal budget"] = at_budget
         if k < len(cma_result.cost) - 1:
@@ -128,7 +145,7 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
     for group, conditions in groups.items():
         say(f"held-out set {group!r}: {len(next(iter(conditions.values())))} conditions")
         tables[group] = heldout_table(scenarios, conditions, engine=heldout_engine)
-    return {"gradient": gradient, "cma": cma_result, "timing": timing,
+    return {"gradient": gradient, "cma": cma_result, "hybrid": hybrid_result, "timing": timing,
             "equal_budget": {"forward_steps": budget,
                              "gradient_cost": float(np.min(gradient.cost)),
                              "cma_cost": within},
@@ -156,6 +173,53 @@ def pareto(objective: RobustObjective, weights, *, steps: int = 15,
                      "tuned": heldout_table({"tuned": res.scenario}, conditions)["tuned"],
                      "gains": res.gains()})
     return rows
+
+
+def pareto_limits(objective: RobustObjective, limits, heldout: dict, tune,
+                  progress=None) -> list[dict]:
+    """The error-effort front over effort caps: for each ``limit`` in ``limits``, ``tune``
+    (``RobustObjective -> TuneResult``, e.g. one CMA-ES or hybrid run) on ``objective`` with
+    ``effort_limit=limit``, its gains judged on every held-out group (``{group:
+    conditions}``). Returns one row per limit: ``effort_limit``, ``train_cost``, ``gains``,
+    ``initial`` and ``tuned`` (the :func:`~jaxbiman.tuning.heldout_table` rows of the paper
+    gains and the tuned ones, per group)."""
+    initial = {g: heldout_table({"paper gains": objective.base}, c)["paper gains"]
+               for g, c in heldout.items()}
+    rows = []
+    for limit in limits:
+        if progress:
+            progress(f"effort cap {limit:g} x the paper gains'")
+        res = tune(dataclasses.replace(objective, effort_limit=float(limit)))
+        tuned = {g: heldout_table({"tuned": res.scenario}, c)["tuned"]
+                 for g, c in heldout.items()}
+        rows.append({"effort_limit": float(limit), "train_cost": float(np.min(res.cost)),
+                     "gains": res.gains(), "initial": initial, "tuned": tuned})
+    return rows
+
+
+def format_effort_front(fronts: dict) -> str:
+    """:func:`pareto_limits` rows per method (``{label: rows}``) as a markdown table: per
+    effort cap the training cost and, per held-out group, the mean RMS pose error (mm) and
+    the mean effort relative to the paper gains'; the paper gains first."""
+    first = next(iter(fronts.values()))[0]
+    groups = list(first["initial"])
+    head = ("| method | effort cap | training cost | "
+            + " | ".join(f"{g}: pose error (mm) | effort / paper's" for g in groups) + " |")
+    lines = [head, "|---|---|---|" + "---|---|" * len(groups),
+             "| paper gains | - | - | " + " | ".join(
+                 f"{_f(first['initial'][g]['mean_error_mm'], '.3f')} | 1" for g in groups)
+             + " |"]
+    for label, rows in fronts.items():
+        for r in rows:
+            cells = []
+            for g in groups:
+                t, i = r["tuned"][g], r["initial"][g]
+                ratio = (None if t["mean_effort"] is None or i["mean_effort"] is None
+                         else t["mean_effort"] / i["mean_effort"])
+                cells.append(f"{_f(t['mean_error_mm'], '.3f')} | {_f(ratio, '.2f')}")
+            lines.append(f"| {label} | {r['effort_limit']:g}x | {r['train_cost']:.4f} | "
+                         + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _f(x, fmt):
@@ -270,11 +334,15 @@ def write_study(out, study: dict, *, pareto_rows: list | None = None, dpi: int =
     put("tuned_scenario.json", json.dumps(tuned.to_dict(), indent=1))
     if study["cma"] is not None:
         put("tuned_cma.json", json.dumps(result_doc(study["cma"], r), indent=1))
+    if study.get("hybrid") is not None:
+        put("tuned_hybrid.json", json.dumps(result_doc(study["hybrid"], r), indent=1))
     put("heldout.json", json.dumps(study["heldout"], indent=1))
     put("heldout.md", format_heldout(study["heldout"]))
     runs = {"gradient (Adam)": study["gradient"]}
     if study["cma"] is not None:
         runs["CMA-ES (best so far)"] = study["cma"]
+    if study.get("hybrid") is not None:
+        runs["Adam, then CMA-ES"] = study["hybrid"]
     fig = plots.fig_tuning_cost(runs, r, equal_budget=study["equal_budget"]["forward_steps"])
     fig.savefig(out / "cost.png", dpi=dpi)
     written.append(out / "cost.png")
@@ -288,7 +356,7 @@ def write_study(out, study: dict, *, pareto_rows: list | None = None, dpi: int =
 
 
 def _result_from_doc(doc: dict, scenario) -> TuneResult:
-    trace = {k: np.asarray(doc[k]) for k in ("population_mean", "sigma") if k in doc}
+    trace = {k: np.asarray(doc[k]) for k in ("population_mean", "sigma", "phase") if k in doc}
     return TuneResult(scenario.with_gains(doc["gains"]), np.asarray(doc["cost"]),
                       {p: np.asarray(v) for p, v in doc["params"].items()}, doc["seconds"],
                       doc["compile_seconds"], forward_steps=np.asarray(doc["forward_steps"]),
@@ -304,11 +372,15 @@ def load_study(out) -> tuple[dict, list | None]:
     out = Path(out)
     doc = json.loads((out / "tuned.json").read_text())
     tuned = Scenario.from_dict(json.loads((out / "tuned_scenario.json").read_text()))
-    study = {"gradient": _result_from_doc(doc, tuned), "cma": None, "timing": doc["timing"],
+    study = {"gradient": _result_from_doc(doc, tuned), "cma": None, "hybrid": None,
+             "timing": doc["timing"],
              "equal_budget": doc["equal_budget"],
              "heldout": json.loads((out / "heldout.json").read_text())}
     if (out / "tuned_cma.json").exists():
         study["cma"] = _result_from_doc(json.loads((out / "tuned_cma.json").read_text()), tuned)
+    if (out / "tuned_hybrid.json").exists():
+        study["hybrid"] = _result_from_doc(json.loads((out / "tuned_hybrid.json").read_text()),
+                                           tuned)
     rows = None
     if (out / "pareto.json").exists():
         rows = json.loads((out / "pareto.json").read_text())
@@ -348,13 +420,14 @@ def batched_backward_cost(objective: RobustObjective, gradient: list, trains: di
     n_runs = len(gradient)
     theta = {p: jax.numpy.stack([np.log(r.params[p][-1]) for r in gradient])
              for p in gradient[0].params}
+    caps = None if objective.effort_limit is None else jax.jit(objective.effort_caps)(trains)
     t0 = time.perf_counter()
-    forward = jax.jit(jax.vmap(objective.cost)).lower(theta, trains).compile()
+    forward = jax.jit(jax.vmap(objective.cost)).lower(theta, trains, caps).compile()
     compile_s = time.perf_counter() - t0
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(forward(theta, trains))
+        jax.block_until_ready(forward(theta, trains, caps))
         best = min(best, time.perf_counter() - t0)
     per_gradient = gradient[0].seconds * n_runs / len(gradient[0].cost)
     return {"forward_s": best, "gradient_s": per_gradient, "forward_compile_s": compile_s,
@@ -362,12 +435,77 @@ def batched_backward_cost(objective: RobustObjective, gradient: list, trains: di
             "backward_cost": max(per_gradient / best - 1.0, 0.0)}
 
 
+def hybrid_runs(objective: RobustObjective, *, budget: float, backward_cost: float,
+                gradient_fraction: float = 1 / 3, gradient_steps: int | None = None,
+                learning_rates=(0.1,), starts: dict | None = None, trains: dict | None = None,
+                reject: float | None = None, sigma: float = 0.3, population: int | None = None,
+                seeds=(0,), progress=None) -> list[TuneResult]:
+    """Gradient first, then CMA-ES: R runs of :func:`~jaxbiman.tuning.descend_runs` on the
+    first ``gradient_fraction`` of ``budget`` (forward-step equivalents, a backward step priced
+    ``backward_cost``), then :func:`~jaxbiman.cmaes.tune_cma_runs` started at each run's best
+    iterate with step ``sigma``, for the whole generations that fit in the rest.
+
+    ``gradient_steps`` (default: what the fraction buys) fixes the gradient's updates; the
+    other arguments are those of the two methods, run r using ``learning_rates[r]``,
+    ``starts``, ``trains`` and ``seeds[r]``. Returns one :class:`TuneResult` per run whose
+    history is the gradient's iterates followed by CMA-ES's best so far, with budgets
+    cumulative over both (method "adam+cma-es"; the CMA-ES phase re-evaluates its start
+    once, counted); ``trace`` holds ``phase`` (0 gradient, 1 CMA-ES) and CMA-ES's ``sigma``
+    (0 in the gradient phase)."""
+    from .cmaes import default_population, generations_for_budget, tune_cma_runs
+
+    if not 0.0 < gradient_fraction < 1.0:
+        raise ValueError(f"hybrid_runs: gradient_fraction = {gradient_fraction!r} is out of "
+                         f"range: allowed (0, 1)")
+    rates = np.atleast_1d(np.asarray(learning_rates, float))
+    per_update = objective.steps_per_evaluation * (1.0 + backward_cost)
+    steps = gradient_steps or max(1, int(gradient_fraction * budget // per_update) - 1)
+    gradient = descend_runs(objective, steps=steps, learning_rates=rates, starts=starts,
+                            trains=trains, reject=reject, progress=progress)
+    spent = float(gradient[0].budget(backward_cost)[-1])
+    dims = sum(np.size(v) for v in objective.theta0().values())
+    population = population or default_population(dims)
+    left = budget - spent
+    if left < objective.steps_per_evaluation * (1 + population):
+        raise ValueError(f"hybrid_runs: a budget of {budget:.4g} steps leaves {left:.4g} after "
+                         f"the gradient's {steps} update(s), less than one CMA-ES generation "
+                         f"({objective.steps_per_evaluation * (1 + population):.4g}); raise "
+                         f"the budget or lower gradient_fraction")
+    generations = generations_for_budget(objective, left, population)
+    best = [int(np.argmin(g.cost)) for g in gradient]
+    cma_starts = {p: np.stack([np.log(g.params[p][k]) for g, k in zip(gradient, best,
+                                                                         strict=True)])
+                  for p in gradient[0].params}
+    if progress:
+        progress(f"then CMA-ES from each run's best iterate: {generations} generations of "
+                 f"{population} (sigma {sigma:g})")
+    cma = tune_cma_runs(objective, generations=generations, population=population,
+                        sigmas=[sigma] * len(rates), seeds=seeds, trains=trains,
+                        starts=cma_starts, progress=progress)
+    out = []
+    for g, c in zip(gradient, cma, strict=True):
+        forward = np.concatenate([g.forward_steps, g.forward_steps[-1] + c.forward_steps])
+        backward = np.concatenate([g.backward_steps,
+                                   g.backward_steps[-1] + np.zeros_like(c.forward_steps)])
+        out.append(TuneResult(c.scenario, np.concatenate([g.cost, c.cost]),
+                              {p: np.concatenate([g.params[p], c.params[p]]) for p in g.params},
+                              g.seconds + c.seconds, g.compile_seconds + c.compile_seconds,
+                              forward_steps=forward, backward_steps=backward,
+                              method="adam+cma-es",
+                              trace={"phase": np.repeat([0, 1], [len(g.cost), len(c.cost)]),
+                                     "sigma": np.concatenate([np.zeros(len(g.cost)),
+                                                              c.trace["sigma"]])},
+                              engine=g.engine))
+    return out
+
+
 def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(0, 1, 2),
               steps: int = 30, learning_rate: float = 0.1, sigma: float = 0.3,
               population: int | None = None, start_spread: float = 0.3,
               backward_cost: float | None = None, cma_budget_factor: float = 1.0,
               heldout_engine: str = "fast", reject: float | None = None, cma: bool = True,
-              progress=None) -> dict:
+              hybrid: dict | None = None, fractions=(1.0,), gradient: bool = True,
+              linesearches: dict | None = None, progress=None) -> dict:
     """Gradient descent and CMA-ES on every training draw x seed, at an equal budget, all runs
     of a method batched into one compiled call; each tuned gain set judged on ``heldout``.
 
@@ -387,6 +525,18 @@ def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(
         reject: the gradient's step rejection (:func:`~jaxbiman.tuning.descend_runs`).
         cma: False runs gradient descent alone (e.g. a variant, beside an earlier study's
             CMA-ES runs on the same draws, seeds and ``backward_cost``).
+        hybrid: also run :func:`hybrid_runs` at the same budget, with these keyword
+            arguments (e.g. ``{"gradient_fraction": 1/3, "sigma": 0.3}``; its gradient phase
+            uses ``learning_rate``, the same starts and ``reject``).
+        gradient: False skips the plain gradient descent (then ``backward_cost`` must be
+            given, and the budget is what its ``steps`` updates would have cost).
+        linesearches: also run these line searches of
+            :func:`~jaxbiman.tuning.descend_runs` (``{kind: maximum step}``, e.g.
+            ``{"backtracking": 0.3, "lbfgs": 1.0}``), ``steps`` updates each from the same
+            starts, judged within the same budget.
+        fractions: budgets each run is judged at, as fractions of the full one: a run's
+            result at f is its best gain set within f x the budget (method label
+            ``"{method}@{f:g}"`` for f < 1).
 
     Returns ``{"runs": [one dict per run: method, draw, seed, train_cost, budget, seconds,
     gains, heldout {group: heldout_row}], "paper": {group: heldout_row}, "settings": ...,
@@ -402,20 +552,38 @@ def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(
     trains = _stack_draws(draws, len(seeds))
     run_seeds = np.tile(seeds, len(draws))
     n_runs = len(run_seeds)
-    say(f"gradient descent: {n_runs} runs ({len(draws)} draws x {len(seeds)} seeds), "
-        f"{steps} updates, peak step {learning_rate:g}")
-    gradient = descend_runs(objective, steps=steps, learning_rates=[learning_rate] * n_runs,
-                            starts=random_starts(objective, run_seeds, start_spread),
-                            trains=trains, reject=reject, progress=progress)
+    starts = random_starts(objective, run_seeds, start_spread)
+    methods = {}
+    if gradient:
+        say(f"gradient descent: {n_runs} runs ({len(draws)} draws x {len(seeds)} seeds), "
+            f"{steps} updates, peak step {learning_rate:g}")
+        methods["gradient"] = descend_runs(
+            objective, steps=steps, learning_rates=[learning_rate] * n_runs, starts=starts,
+            trains=trains, reject=reject, progress=progress)
+    elif backward_cost is None:
+        raise ValueError("replicate: without the gradient runs, give backward_cost")
     timing = {"backward_cost": float(backward_cost)} if backward_cost is not None else \
-        batched_backward_cost(objective, gradient, trains)
+        batched_backward_cost(objective, methods["gradient"], trains)
     backward_cost = timing["backward_cost"]
     say(f"a backward step costs {backward_cost:.2f} forward steps")
-    budget = float(gradient[0].budget(backward_cost)[-1])
+    budget = float(objective.steps_per_evaluation * (steps + 1) * (1.0 + backward_cost))
     dims = sum(np.size(v) for v in objective.theta0().values())
     population = population or default_population(dims)
     generations = generations_for_budget(objective, cma_budget_factor * budget, population)
-    methods = {"gradient": gradient}
+    for kind, rate in (linesearches or {}).items():
+        say(f"gradient descent with the {kind} line search: {n_runs} runs, {steps} updates, "
+            f"steps up to {rate:g}")
+        methods[kind] = descend_runs(objective, steps=steps, learning_rates=[rate] * n_runs,
+                                     starts=starts, trains=trains, linesearch=kind,
+                                     budget=budget, backward_cost=backward_cost,
+                                     progress=progress)
+    if hybrid is not None:
+        say(f"gradient then CMA-ES: {n_runs} runs, {hybrid}")
+        methods["hybrid"] = hybrid_runs(
+            objective, budget=budget, backward_cost=backward_cost,
+            learning_rates=[learning_rate] * n_runs, starts=starts, trains=trains,
+            reject=reject, seeds=run_seeds, population=population, progress=progress,
+            **hybrid)
     if cma:
         say(f"CMA-ES: {n_runs} runs, {generations} generations of {population} (sigma "
             f"{sigma:g}), {cma_budget_factor:g} x the gradient's budget of {budget:.3g} steps")
@@ -423,14 +591,19 @@ def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(
                                           population=population, sigmas=[sigma] * n_runs,
                                           seeds=run_seeds, trains=trains, progress=progress)
     runs, scenarios = [], {"paper gains": objective.base}
-    for method, results in methods.items():
+    for (kind, results), fraction in ((m, f) for m in methods.items() for f in fractions):
+        method = kind if fraction == 1.0 else f"{kind}@{fraction:g}"
         for r, res in enumerate(results):
-            last = int(np.flatnonzero(res.budget(backward_cost) <= budget * (1 + 1e-9))[-1])
+            last = np.flatnonzero(res.budget(backward_cost) <= fraction * budget * (1 + 1e-9))
+            if last.size == 0:
+                continue
+            last = int(last[-1])
             k = int(np.argmin(res.cost[: last + 1]))  # the best gain set within the budget
             label = f"{method} draw {r // len(seeds)} seed {run_seeds[r]}"
             gains = {p: v[k].tolist() for p, v in res.params.items()}
             scenarios[label] = objective.base.with_gains(gains)
             runs.append({"method": method, "draw": r // len(seeds), "seed": int(run_seeds[r]),
+                         "kind": kind, "fraction": float(fraction),
                          "label": label, "train_cost": float(res.cost[k]),
                          "initial_cost": float(res.cost[0]),
                          "best_at": k, "final_cost": float(res.cost[last]),
@@ -456,6 +629,10 @@ def replicate(objective: RobustObjective, draws: list, heldout: dict, *, seeds=(
                          "start_spread": start_spread, "backward_cost": backward_cost,
                          "budget": budget, "cma_budget_factor": cma_budget_factor,
                          "draws": len(draws), "seeds": seeds, "reject": reject,
+                         "hybrid": hybrid, "fractions": list(fractions),
+                         "linesearches": linesearches,
+                         "effort_limit": objective.effort_limit,
+                         "effort_weight": objective.effort_weight,
                          "conditions": objective.conditions,
                          "n_steps": objective.base.n_steps, "paths": list(objective.paths),
                          "timing": timing},
@@ -543,24 +720,50 @@ def format_replicated(study: dict, title: str = "") -> str:
     st = study["settings"]
     runs = study["runs"]
 
+    kinds = {r["method"]: r.get("kind") for r in runs}
+
     def describe(method, s):
-        if method.lower().startswith("cma"):
+        kind = kinds.get(method) or ("cma-es" if method.lower().startswith("cma") else
+                                     "gradient")
+        if kind == "cma-es":
             return (f"{method}: {s['generations']} generations of {s['population']}, sigma "
                     f"{s['sigma']:g}, {s['cma_budget_factor']:g} x the gradient's budget")
         rej = (f", an iterate {s['reject']:.0%} above the run's best rejected (back to the best, "
                f"half the step)" if s.get("reject") is not None else "")
+        if kind in (s.get("linesearches") or {}):
+            search = {"backtracking": "Adam's direction, backtracking (Armijo) line search",
+                      "lbfgs": "L-BFGS, zoom (strong Wolfe) line search"}.get(kind, kind)
+            return (f"{method}: {s['steps']} updates, {search} with steps up to "
+                    f"{s['linesearches'][kind]:g}, its evaluations counted, the gradient's "
+                    f"starts")
+        if kind == "hybrid":
+            h = s["hybrid"]
+            share = (f"{h['gradient_steps']} update(s)" if h.get("gradient_steps") else
+                     f"the first {h.get('gradient_fraction', 1 / 3):.2g} of the budget")
+            return (f"{method}: gradient descent for {share} (peak step "
+                    f"{s['learning_rate']:g}{rej}, the gradient's starts), then CMA-ES from each "
+                    f"run's best iterate at sigma {h.get('sigma', 0.3):g} for the rest")
         return (f"{method}: {s['steps']} updates, peak step {s['learning_rate']:g}{rej}, "
                 f"starting at the paper gains (seed 0) or {s['start_spread']:g}-spread random "
                 f"starts")
 
     parts = st.get("parts") or {m: st for m in dict.fromkeys(r["method"] for r in runs)}
+    whole = {r["method"] for r in runs if r.get("fraction", 1.0) == 1.0}
+    parts = {m: s for m, s in parts.items() if m in whole}
+    effort = (f"Effort capped at {st['effort_limit']:g} x the paper gains' on each training "
+              f"condition (a barrier; effort weight {st.get('effort_weight', 0):g}). "
+              if st.get("effort_limit") else "")
+    shares = [f for f in st.get("fractions", [1.0]) if f < 1.0]
+    shares = (f" Each method is also judged at {', '.join(f'{f:.2g}' for f in shares)} of the "
+              f"budget: its best gain set within that share." if shares else "")
     lines = [f"## {title}" if title else "", "",
              f"Tuned: {', '.join(st['paths'])}; {st['draws']} training draws x seeds "
              f"{st['seeds']} per method, {st['conditions']} conditions x {st['n_steps']} steps "
-             f"each. " + "; ".join(describe(m, s) for m, s in parts.items())
+             f"each. {effort}" + "; ".join(describe(m, s) for m, s in parts.items())
              + f". A backward step counts as {st['backward_cost']:.2f} forward steps. Each "
              "run's result is its best gain set within the budget (CMA-ES: best candidate; "
-             "gradient: best iterate). Mean ± sample standard deviation over the runs.", "",
+             f"gradient: best iterate).{shares} Mean ± sample standard deviation over the runs.",
+             "",
              "| method | runs | budget (forward-step equivalents) | forward steps | backward "
              "steps | training cost | wall time per run (s; its share of the batched call) | "
              "compile (s, once for all runs) | engine |",
@@ -635,6 +838,47 @@ def gradient_check(objective: RobustObjective, theta: dict | None = None, *,
     return {"cost": float(value), "gradient_norm": norm, "slope_ad": -norm,
             "slope_fd": {float(h): float(s) for h, s in zip(steps, fd, strict=True)},
             "profile_t": ts[2 * n:].tolist(), "profile_cost": costs[2 * n:].tolist()}
+
+
+def fraction_labels(labels: dict, fractions) -> dict:
+    """``labels`` ({method: label}, e.g. ``{"gradient": "Adam"}``) extended to the methods a
+    :func:`replicate` with ``fractions`` names: ``"{method}@{f:g}"`` -> ``"{label} at {f:.2g}
+    of the budget"`` for each f < 1; for :func:`merge_studies`."""
+    out = dict(labels)
+    for f in fractions:
+        if f < 1.0:
+            out.update({f"{m}@{f:g}": f"{label} at {f:.2g} of the budget"
+                        for m, label in labels.items()})
+    return out
+
+
+def descent_conditions(objective: RobustObjective, theta: dict | None = None,
+                       ts=(0.0, 0.4, 0.45, 0.5, 0.6, 0.8)) -> dict:
+    """What each training condition does along the unit descent direction d = -g / ||g|| at
+    ``theta`` (default the initial gains): at each t in ``ts`` (log-units), per condition the
+    failure code, the effort rate (N^2 m^2 / s), the RMS pose error (mm, mean over the hands),
+    the failure margin and the largest joint speed (rad/s), and the batch cost. Returns
+    ``{"t": [...], "cost": [...], field: [[per condition] per t]}``."""
+    from .tuning import effort_rate
+
+    theta = objective.theta0() if theta is None else theta
+    grad = jax.jit(jax.grad(objective))(theta)
+    flat_g, unravel = jax.flatten_util.ravel_pytree(grad)
+    d = -np.asarray(flat_g) / float(np.linalg.norm(np.asarray(flat_g)))
+    flat0 = np.asarray(jax.flatten_util.ravel_pytree(theta)[0])
+    summaries, cost = jax.jit(objective.summaries), jax.jit(objective)
+    out = {"t": [float(t) for t in ts], "cost": [], "failure": [], "effort_rate": [],
+           "pose_error_mm": [], "margin": [], "max_joint_speed": []}
+    for t in ts:
+        th = unravel(jax.numpy.asarray(flat0 + t * d))
+        s = summaries(th)
+        out["cost"].append(float(cost(th)))
+        out["failure"].append(np.asarray(s.failure).tolist())
+        out["effort_rate"].append(np.asarray(jax.vmap(effort_rate)(s)).tolist())
+        out["pose_error_mm"].append((np.asarray(s.rms_pose_error_m).mean(-1) * 1e3).tolist())
+        out["margin"].append(np.asarray(s.margin).tolist())
+        out["max_joint_speed"].append(np.asarray(s.max_joint_speed).tolist())
+    return out
 
 
 def merge_studies(parts: list) -> dict:

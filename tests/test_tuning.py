@@ -138,9 +138,9 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
     # population of test_cma_es_lowers_*: the command builds the programs those tests build
     args = ["tune", "--param", PATHS[0], "--param", PATHS[1],
             "--train", "push.amplitude=10:100,push.frequency=0.2:5,n=3,seed=0", "--heldout",
-            "push.amplitude=100:150,n=2,seed=1", "--updates", "1", "--steps-horizon", "60",
-            "--compare", "cma", "--population", "4", "--engine", "reference", "--cvar", "0.5",
-            "--out", str(out)]
+            "push.amplitude=100:150,n=2,seed=1", "--updates", "4", "--steps-horizon", "60",
+            "--compare", "cma", "--compare", "hybrid", "--population", "4", "--engine",
+            "reference", "--cvar", "0.5", "--out", str(out)]
     assert cli.main(args) == 0
     printed = json.loads(capsys.readouterr().out)
     doc = json.loads((out / "tuned.json").read_text())
@@ -152,8 +152,12 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
                                       np.asarray(get_path(saved, p)))
     assert float(loaded.controller.kappa) != 20.0  # tuned, not the paper's
     table = json.loads((out / "heldout.json").read_text())["push.amplitude=100:150,n=2,seed=1"]
-    assert set(table) == {"paper gains", "gradient (Adam)", "CMA-ES at the equal budget"}
+    assert set(table) == {"paper gains", "gradient (Adam)", "CMA-ES at the equal budget",
+                          "Adam, then CMA-ES"}
     assert printed["equal_budget"]["cma_cost"] is not None
+    hybrid = json.loads((out / "tuned_hybrid.json").read_text())
+    assert hybrid["method"] == "adam+cma-es" and hybrid["phase"][0] == 0 == 1 - hybrid["phase"][-1]
+    assert hybrid["budget"][-1] <= printed["equal_budget"]["forward_steps"] * (1 + 1e-9)
     for name in ("cost.png", "heldout.md", "tuned_cma.json"):
         assert (out / name).stat().st_size > 0
     assert cli.main(["sweep", "--scenario", "hybrid_external", "--gains", str(out / "tuned.json"),
@@ -166,6 +170,11 @@ def test_cli_robust_tune_writes_gains_that_load_back(tmp_path, capsys):
                   "--steps-horizon", "10", "--out", str(tmp_path / "bad")])
     assert exit_info.value.code == 2
     assert "overlap" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["tune", "--param", "controller.kappa", "--effort-limit", "2", "--out",
+                  str(tmp_path / "bad")])
+    assert exit_info.value.code == 2
+    assert "--effort-limit needs --train" in capsys.readouterr().err
 
 
 def test_tuning_error_of_a_trajectory_does_not_depend_on_kappa():
@@ -359,14 +368,26 @@ def test_a_replicated_study_runs_end_to_end_in_the_stored_study_s_format(objecti
     assert check["profile_cost"][0] == pytest.approx(check["cost"], rel=1e-12)
     main = tuning_study.replicate(objective, [objective.train, draw], held, seeds=(0,),
                                   steps=2, learning_rate=0.2, population=4,
-                                  heldout_engine="reference")
+                                  heldout_engine="reference", fractions=(0.5, 1.0),
+                                  hybrid={"gradient_steps": 1, "sigma": 0.1})
     timing = main["settings"]["timing"]
     assert timing["runs"] == 2 and timing["forward_s"] > 0 and timing["backward_cost"] >= 0
-    by_method = {m: [r for r in main["runs"] if r["method"] == m] for m in ("gradient", "cma-es")}
-    assert all(len(v) == 2 for v in by_method.values())
-    for r in main["runs"]:  # each method's best gain set within the equal budget
-        assert r["budget"] <= main["settings"]["budget"] * (1 + 1e-9)
+    methods = ("gradient", "cma-es", "hybrid", "gradient@0.5", "cma-es@0.5", "hybrid@0.5")
+    by_method = {m: [r for r in main["runs"] if r["method"] == m] for m in methods}
+    assert all(len(v) == 2 for v in by_method.values()), {m: len(v) for m, v in by_method.items()}
+    for r in main["runs"]:  # each method's best gain set within its share of the budget
+        assert r["budget"] <= r["fraction"] * main["settings"]["budget"] * (1 + 1e-9)
         assert r["train_cost"] == min(r["cost_history"][: r["best_at"] + 1])
+        assert r["budget_history"][r["best_at"]] <= r["budget"]
+    for whole, half in zip(by_method["hybrid"], by_method["hybrid@0.5"], strict=True):
+        assert whole["gains"] != half["gains"] or whole["best_at"] == half["best_at"]
+        assert whole["train_cost"] <= half["train_cost"]
+        # gradient (two iterates), then CMA-ES from the better of them: its first point is
+        # that iterate re-evaluated, and its budget runs on from the gradient's
+        g = whole["cost_history"][:2]
+        assert whole["cost_history"][2] == pytest.approx(min(g), rel=1e-12)
+        assert np.all(np.diff(whole["budget_history"]) > 0)
+        assert np.all(np.diff(whole["cost_history"][2:]) <= 0)
     variant = tuning_study.replicate(objective, [objective.train], held, seeds=(0,), steps=1,
                                      learning_rate=8.0, reject=0.0, cma=False,
                                      backward_cost=main["settings"]["backward_cost"],
@@ -374,28 +395,35 @@ def test_a_replicated_study_runs_end_to_end_in_the_stored_study_s_format(objecti
     assert {r["method"] for r in variant["runs"]} == {"gradient"}
     (run,) = variant["runs"]  # a step far too large: the best gain set is not the last one
     assert run["train_cost"] == min(run["cost_history"]) < run["final_cost"]
-    merged = tuning_study.merge_studies([
-        (main, {"gradient": "Adam", "cma-es": "CMA-ES"}), (variant, {"gradient": "reject"})])
+    labels = tuning_study.fraction_labels({"gradient": "Adam", "cma-es": "CMA-ES",
+                                           "hybrid": "hybrid"}, (0.5, 1.0))
+    assert labels["cma-es@0.5"] == "CMA-ES at 0.5 of the budget" and len(labels) == 6
+    merged = tuning_study.merge_studies([(main, labels), (variant, {"gradient": "reject"})])
     assert [r["method"] for r in merged["runs"]].count("reject") == 1
-    assert set(merged["settings"]["parts"]) == {"Adam", "CMA-ES", "reject"}
+    assert set(merged["settings"]["parts"]) == set(labels.values()) | {"reject"}
     stored = pathlib.Path(__file__).parents[1] / "docs" / "tuning"
-    for name, doc in (("main", main), ("steps", steps), ("gradient_check", check)):
+    for name, doc in (("main", main), ("capped", main), ("steps", steps),
+                      ("gradient_check", check)):
         committed = json.loads((stored / f"{name}.json").read_text())
         assert set(committed) <= set(doc), name
-        if name == "main":
+        if name in ("main", "capped"):
             assert set(committed["settings"]) <= set(doc["settings"])
             assert set(committed["runs"][0]) <= set(doc["runs"][0])
             group = next(iter(committed["paper"]))
             assert set(committed["paper"][group]) <= set(doc["paper"]["held"])
+    fig = plots.fig_heldout_budget(main["runs"], main["settings"]["budget"], main["paper"],
+                                   {m: [f"{m}@0.5", m] for m in ("gradient", "hybrid")})
+    assert len(fig.axes[0].lines) >= 3  # two methods and the paper gains' level
     table = tuning_study.format_replicated(merged, "tiny")
-    assert all(m in table for m in ("Adam", "CMA-ES", "reject"))
+    assert all(m in table for m in ("Adam", "CMA-ES", "reject", "then CMA-ES from each run"))
     agg = tuning_study.aggregate(merged)
-    assert set(agg) == {"Adam", "CMA-ES", "reject"} and "held/mean_error_mm" in agg["Adam"]
-    fig = plots.fig_tuning_runs(merged["runs"], merged["settings"]["budget"], "tiny")
+    assert set(agg) == set(labels.values()) | {"reject"} and "held/mean_error_mm" in agg["Adam"]
+    full = [r for r in merged["runs"] if r["fraction"] == 1.0]
+    fig = plots.fig_tuning_runs(full, merged["settings"]["budget"], "tiny")
     assert len(fig.axes[0].lines) >= 5
-    first = {r["method"]: r["gains"] for r in merged["runs"] if r["draw"] == 0}
+    first = {r["method"]: r["gains"] for r in full if r["draw"] == 0}
     fig = plots.fig_gain_changes({p: get_path(objective.base, p) for p in PATHS}, first)
-    assert len(fig.axes[0].patches) == 3 * 7  # a bar per method and log-gain
+    assert len(fig.axes[0].patches) == 4 * 7  # a bar per method and log-gain
 
 
 def test_robust_tuning_lowers_the_worst_conditions_cost_and_reports_held_out(objective):
@@ -419,3 +447,81 @@ def test_robust_tuning_lowers_the_worst_conditions_cost_and_reports_held_out(obj
         assert row["conditions"] == 2 and 0.0 <= row["success_rate"] <= 1.0
     with pytest.raises(ValueError, match="same number of values"):
         tuning.tune_robust(base, PATHS, {"push.amplitude": [1.0, 2.0], "push.frequency": [1.0]})
+
+
+def test_the_effort_cap_is_a_smooth_wall_at_a_multiple_of_each_condition_s_paper_effort(
+        objective):
+    """``effort_limit``: each training condition's effort rate is capped at that multiple of
+    the initial gains' there (a forward batch; compared here with each condition's own
+    rollout), and the cost pays ``barrier_weight`` x softplus(log(rate / cap) / width): ln 2
+    x 10 at the cap, about 10 x 1 / width a log-unit past it, nearly nothing a log-unit
+    below."""
+    capped = dataclasses.replace(objective, effort_limit=1.5, effort_weight=0.0)
+    caps = np.asarray(capped.effort_caps())
+    conditions = [_condition(objective, k) for k in range(objective.conditions)]
+    summaries = [jb.evaluate(sc, engine="reference") for sc in conditions]
+    rates = [float(tuning.effort_rate(s)) for s in summaries]
+    np.testing.assert_allclose(caps, 1.5 * np.asarray(rates), rtol=1e-12)
+    sc = objective.base
+    s = jb.evaluate(sc, engine="reference")
+    rate = float(tuning.effort_rate(s))
+    free = float(tuning.robust_cost(s, sc, effort_weight=0.0))
+    barrier = [float(tuning.robust_cost(s, sc, effort_weight=0.0, effort_cap=rate * f)) - free
+               for f in (1.0, np.e ** -1, np.e)]
+    w = tuning.EFFORT_CAP_WIDTH
+    assert barrier == pytest.approx([10 * np.log(2), 10 / w, 10 * np.log1p(np.exp(-1 / w))],
+                                    rel=1e-9)
+    # the objective adds it condition by condition (cvar 0.5: the worst two of three)
+    with_caps = float(capped(capped.theta0()))
+    per = [float(tuning.robust_cost(s, sc, effort_weight=0.0, effort_cap=c))
+           for s, sc, c in zip(summaries, conditions, caps, strict=True)]
+    assert with_caps == pytest.approx(np.mean(sorted(per)[-2:]), rel=1e-10)
+    with pytest.raises(ValueError, match="effort_limit"):
+        dataclasses.replace(objective, effort_limit=0.0)
+
+
+def _condition(objective, k):
+    """The objective's base scenario at its k-th training condition."""
+    sc = objective.base
+    for p, v in objective.train.items():
+        sc = sc.replace(**{p.replace(".", "__"): float(v[k])})
+    return sc
+
+
+def test_line_searches_count_every_evaluation_in_the_budget(objective, cost_fn):
+    """descend_runs' backtracking line search: Adam's direction with optax's Armijo search
+    lowers the cost within its step cap; each trial is a cost evaluation added to the run's
+    forward steps, so the budget counts what the search spent. (L-BFGS's zoom search shares
+    this accounting, its trials also counted backward; its update compiles a gradient inside
+    a loop, too long for this suite.)"""
+    per = objective.steps_per_evaluation
+    two = tuning_study.random_starts(objective, [0, 1], 0.3)  # two runs: per-run counts
+    for kind in ("backtracking",):
+        runs = tuning.descend_runs(objective, steps=2, learning_rates=[0.5, 0.5], starts=two,
+                                   linesearch=kind, linesearch_steps=6)
+        for res in runs:
+            searched = res.trace["linesearch"]
+            assert searched[0] == 0 and np.all(searched[1:] >= 1), (kind, searched)
+            np.testing.assert_array_equal(res.forward_steps,
+                                          per * (np.arange(1, 4) + np.cumsum(searched)))
+            backward = per * (np.arange(1, 4) + (np.cumsum(searched) if kind == "lbfgs" else 0))
+            np.testing.assert_array_equal(res.backward_steps, backward)
+            assert res.cost[-1] < res.cost[0], (kind, res.cost)
+            tuned = {p: jnp.log(jnp.asarray(res.params[p][-1])) for p in PATHS}
+            assert float(cost_fn(tuned)) == pytest.approx(res.cost[-1], rel=1e-12)
+    assert res.method == "adam+backtracking"
+    # a budget ends the descent once no run can afford another evaluation (forward steps,
+    # a backward step priced 1; the same two runs, so the same programs)
+    short = tuning.descend_runs(objective, steps=5, learning_rates=[0.5, 0.5], starts=two,
+                                linesearch="backtracking", linesearch_steps=6,
+                                budget=5 * per, backward_cost=1.0)
+    spent = np.array([r.budget(1.0) for r in short])  # (runs, points)
+    assert spent.shape[1] < 6 and np.all(spent[:, -1] + 2 * per > 5 * per)  # none can go on
+    assert spent[:, -2].min() + 2 * per <= 5 * per  # one point earlier, one could
+    with pytest.raises(ValueError, match="linesearch"):
+        tuning.descend_runs(objective, steps=1, linesearch="newton")
+    with pytest.raises(ValueError, match="one learning rate"):
+        tuning.descend_runs(objective, steps=1, learning_rates=[0.1, 0.2],
+                            starts={p: jnp.stack([v, v]) for p, v in
+                                    objective.theta0().items()},
+                            linesearch="backtracking")
