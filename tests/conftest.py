@@ -17,9 +17,18 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+#: the compile options of the tests' programs: compiling is most of the suite's time, and
+#: these cut it by a fifth to a third at equal values (docs in tests/README.md)
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:  # the controller's choice reaches the workers
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxbiman-test-cache-")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# LLVM's optimisation off for the tests' programs (XLA's own passes, which decide fusion and
+# keep the fusion cuts, are unchanged): set before JAX starts, kept by the workers and the
+# notebooks' kernels, and appended to what the caller set
+if TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_XLA_FLAGS).strip()
 # the command line's own cache (jaxbiman.cli.CACHE_DIR, read at import) is the run's, so a CLI
 # test shares programs with the rest and writes nothing into the user's home
 os.environ["JAXBIMAN_CACHE"] = os.environ["JAX_COMPILATION_CACHE_DIR"]

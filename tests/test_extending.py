@@ -92,7 +92,6 @@ def runs():
                    for eng in ("fast", "reference")} for name, sc in _scenarios().items()}
 
 
-@pytest.mark.xdist_group("extending")  # one worker builds the runs fixture, once
 @pytest.mark.parametrize("name", ["constant", "scheduled"])
 def test_a_user_law_gives_the_same_rollout_on_both_engines(runs, name):
     (log_f, _), (log_r, fin_r) = runs[name]["fast"], runs[name]["reference"]

@@ -158,11 +158,6 @@ def rollouts():
     return res
 
 
-# the tests of the rollouts fixture run on one worker, so that it is built once
-ROLLOUTS = pytest.mark.xdist_group("kernel-rollouts")
-
-
-@ROLLOUTS
 @pytest.mark.parametrize("name", list(jb.PAPER_SCENARIOS) + ["options"])
 def test_fast_rollout_equals_reference(rollouts, name):
     (log_f, fin_f), (log_r, fin_r) = rollouts[name]["fast"], rollouts[name]["reference"]
@@ -179,7 +174,6 @@ def test_fast_rollout_equals_reference(rollouts, name):
                                    atol=1e-12)
 
 
-@ROLLOUTS
 def test_no_adaptation_drop_is_the_same_event(rollouts):
     (_, fin_f), (_, fin_r) = rollouts["no_adaptation"]["fast"], rollouts["no_adaptation"][
         "reference"]

@@ -31,11 +31,12 @@ def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        sweep.run_sweep(base, AXES, out=tmp_path, chunk=2, progress=interrupt)
+        sweep.run_sweep(base, AXES, out=tmp_path, chunk=2, progress=interrupt,
+                        engine="reference")  # the store logic is engine-blind
     done = sorted(p.name for p in (tmp_path / "chunks").glob("chunk_*.npz"))
     assert done == ["chunk_00000.npz", "chunk_00001.npz"]  # nothing computed is lost
     stamp = (tmp_path / "chunks" / "chunk_00000.npz").stat().st_mtime_ns
-    res = sweep.run_sweep(base, AXES, out=tmp_path, chunk=2)
+    res = sweep.run_sweep(base, AXES, out=tmp_path, chunk=2, engine="reference")
     assert (tmp_path / "chunks" / "chunk_00000.npz").stat().st_mtime_ns == stamp  # reused
     assert res["rms_tracking_error"].shape == (6, 2)
     for i in (0, 3, 5):
@@ -47,7 +48,8 @@ def test_sweep_matches_single_runs_and_resumes_after_interruption(base, tmp_path
     np.testing.assert_allclose(sweep.load_sweep(tmp_path)["effort"], res["effort"])
     # a different sweep in the same folder is refused rather than mixed in
     with pytest.raises(ValueError, match="different sweep"):
-        sweep.run_sweep(base, {"vibration.amplitude": [1.0]}, out=tmp_path, chunk=2)
+        sweep.run_sweep(base, {"vibration.amplitude": [1.0]}, out=tmp_path, chunk=2,
+                        engine="reference")
 
 
 def test_a_store_is_not_resumed_with_the_other_engine(tmp_path):

@@ -14,9 +14,6 @@ from jaxbiman import cli, tuning, tuning_study
 from jaxbiman.scenarios import Scenario, get_path
 
 PATHS = ["controller.kappa", "controller.margin"]
-# one worker runs this module in order, so each program of the module objective is compiled
-# once, by the first test that needs it, and loaded from the cache by the others
-pytestmark = pytest.mark.xdist_group("tuning")
 
 
 @pytest.fixture(scope="module")
