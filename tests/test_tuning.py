@@ -363,8 +363,11 @@ def test_a_replicated_study_runs_end_to_end_in_the_stored_study_s_format(objecti
     check = tuning_study.gradient_check(objective, steps=(1e-3,), profile=[0.0])
     assert check["slope_fd"][1e-3] == pytest.approx(check["slope_ad"], rel=1e-4)
     assert check["profile_cost"][0] == pytest.approx(check["cost"], rel=1e-12)
+    # three updates' budget: after the hybrid's one update, two updates' worth is left for
+    # CMA-ES, more than a generation (1 + 4 evaluations) whenever a backward step costs at
+    # least 1.5 forward steps (reverse mode costs several), so the timing cannot starve it
     main = tuning_study.replicate(objective, [objective.train, draw], held, seeds=(0,),
-                                  steps=2, learning_rate=0.2, population=4,
+                                  steps=3, learning_rate=0.2, population=4,
                                   heldout_engine="reference", fractions=(0.5, 1.0),
                                   hybrid={"gradient_steps": 1, "sigma": 0.1})
     timing = main["settings"]["timing"]
