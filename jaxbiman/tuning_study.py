@@ -812,6 +812,25 @@ def format_replicated(study: dict, title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def descent_line(objective: RobustObjective, theta: dict | None = None):
+    """The line of steepest descent through ``theta`` (default the initial gains): returns
+    the cost there, the gradient's norm ||g|| and ``along(ts)``, the log-gains
+    ``theta + t d`` for each t in ``ts`` stacked on a leading axis, d = -g / ||g|| the unit
+    descent direction (t in log-units)."""
+    theta = objective.theta0() if theta is None else theta
+    value, grad = jax.jit(jax.value_and_grad(objective))(theta)
+    flat_g, unravel = jax.flatten_util.ravel_pytree(grad)
+    norm = float(np.linalg.norm(np.asarray(flat_g)))
+    d = -np.asarray(flat_g) / norm
+    flat0 = np.asarray(jax.flatten_util.ravel_pytree(theta)[0])
+
+    def along(ts):
+        ts = np.asarray(ts, float)
+        return jax.vmap(unravel)(jax.numpy.asarray(flat0[None] + ts[:, None] * d[None]))
+
+    return float(value), norm, along
+
+
 def gradient_check(objective: RobustObjective, theta: dict | None = None, *,
                    steps=(1e-1, 1e-2, 1e-3, 1e-4), profile=None) -> dict:
     """The gradient's quality over the objective's whole horizon: along the unit descent
@@ -822,17 +841,11 @@ def gradient_check(objective: RobustObjective, theta: dict | None = None, *,
     landscape shows as a profile whose local slopes disagree with g.d). All points are one
     batched evaluation. Returns ``{"slope_ad", "slope_fd": {h: ...}, "profile_t",
     "profile_cost", "gradient_norm"}``."""
-    theta = objective.theta0() if theta is None else theta
     profile = np.linspace(-1.0, 1.0, 21) if profile is None else profile
-    value, grad = jax.jit(jax.value_and_grad(objective))(theta)
-    flat_g, unravel = jax.flatten_util.ravel_pytree(grad)
-    norm = float(np.linalg.norm(np.asarray(flat_g)))
-    d = -np.asarray(flat_g) / norm
-    flat0 = np.asarray(jax.flatten_util.ravel_pytree(theta)[0])
+    value, norm, along = descent_line(objective, theta)
     steps = np.asarray(steps, float)
     ts = np.concatenate([steps, -steps, np.asarray(profile, float)])
-    points = jax.vmap(unravel)(jax.numpy.asarray(flat0[None] + ts[:, None] * d[None]))
-    costs = np.asarray(jax.jit(objective.population)(points))
+    costs = np.asarray(jax.jit(objective.population)(along(ts)))
     n = len(steps)
     fd = (costs[:n] - costs[n:2 * n]) / (2 * steps)
     return {"cost": float(value), "gradient_norm": norm, "slope_ad": -norm,
@@ -861,16 +874,12 @@ def descent_conditions(objective: RobustObjective, theta: dict | None = None,
     ``{"t": [...], "cost": [...], field: [[per condition] per t]}``."""
     from .tuning import effort_rate
 
-    theta = objective.theta0() if theta is None else theta
-    grad = jax.jit(jax.grad(objective))(theta)
-    flat_g, unravel = jax.flatten_util.ravel_pytree(grad)
-    d = -np.asarray(flat_g) / float(np.linalg.norm(np.asarray(flat_g)))
-    flat0 = np.asarray(jax.flatten_util.ravel_pytree(theta)[0])
+    _, _, along = descent_line(objective, theta)
     summaries, cost = jax.jit(objective.summaries), jax.jit(objective)
     out = {"t": [float(t) for t in ts], "cost": [], "failure": [], "effort_rate": [],
            "pose_error_mm": [], "margin": [], "max_joint_speed": []}
     for t in ts:
-        th = unravel(jax.numpy.asarray(flat0 + t * d))
+        th = jax.tree_util.tree_map(lambda x: x[0], along([t]))
         s = summaries(th)
         out["cost"].append(float(cost(th)))
         out["failure"].append(np.asarray(s.failure).tolist())
