@@ -76,6 +76,19 @@ def _listen(event, duration, **kwargs):
 monitoring.register_event_duration_secs_listener(_listen)
 
 
+#: the test modules that take longest (docs/ci_runs.md's runs), run first: each worker takes a
+#: whole module when it is free (``--dist loadfile``), so the longest ones must not be left to
+#: the end, when one worker would run on alone; the rest keep their alphabetical order
+LONGEST_FIRST = ("test_tuning", "test_kernels", "test_studies", "test_notebooks",
+                 "test_simulation", "test_property", "test_hardware", "test_extending",
+                 "test_urdf", "test_boundary", "test_bench")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))  # stable: a module's order
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     _current["test"] = item.nodeid

@@ -76,28 +76,37 @@ def fast_terms():
     return terms
 
 
+@jax.jit
+def reference_terms(arm, q, qd, w):
+    """The reference engine's arm terms at one state (robot.py), jitted as one program per arm
+    rather than run operation by operation."""
+    frames = robot.link_frames(arm, q)
+    ref = robot.arm_terms(arm, q)
+    return dict(
+        rotations=frames[:, :3, :3], origins=frames[:, :3, 3], jacobian=robot.jacobian(arm, q),
+        elbow_jacobian=ref.point_jacobian(2), mass=robot.mass_matrix(arm, q),
+        gravity=robot.gravity_torque(arm, q), h_qd=ref.velocity_product(qd),
+        # C(q, w) w and C(q, qd) w from the autodiff Christoffel symbols
+        christoffel_w=robot.coriolis_matrix(arm, q, w) @ w,
+        christoffel_qd_w=robot.coriolis_matrix(arm, q, qd) @ w,
+        coriolis_times=ref.coriolis_times(qd, w),
+        jdot_w=robot.jacobian_rate_times(frames, w), friction=robot.friction_torque(arm, qd),
+        rot_err=robot.rotation_error(frames[-1, :3, :3], frames[3, :3, :3]))
+
+
 def test_arm_kernels_equal_the_reference(arm, fast_terms):
     for q, qd, w in _states(arm.n):
-        f = fast_terms(arm, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w))
-        frames = robot.link_frames(arm, q)
-        ref = robot.arm_terms(arm, q)
-        assert rel(f["rotations"], frames[:, :3, :3]) < RTOL
-        assert rel(f["origins"], frames[:, :3, 3]) < RTOL
-        assert rel(f["jacobian"], robot.jacobian(arm, q)) < RTOL
-        assert rel(f["elbow_jacobian"], ref.point_jacobian(2)) < RTOL
-        assert rel(f["mass"], robot.mass_matrix(arm, q)) < RTOL
-        assert rel(f["gravity"], robot.gravity_torque(arm, q)) < RTOL
+        q, qd, w = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w)
+        f, r = fast_terms(arm, q, qd, w), reference_terms(arm, q, qd, w)
+        for key in ("rotations", "origins", "jacobian", "elbow_jacobian", "mass", "gravity",
+                    "h_qd", "jdot_w", "friction", "rot_err"):
+            assert rel(f[key], r[key]) < RTOL, key
         # C(q, w) w by RNEA against the reference's closed form and the autodiff Christoffel C
-        assert rel(f["h_qd"], ref.velocity_product(jnp.asarray(qd))) < RTOL
-        assert rel(f["h_w"], robot.coriolis_matrix(arm, q, w) @ w) < 1e-11
+        assert rel(f["h_w"], r["christoffel_w"]) < 1e-11
         # the one bilinear pass: C(q, qd) qd and C(q, qd) w (the reference polarises three)
-        assert rel(f["h_pair"][0], ref.velocity_product(jnp.asarray(qd))) < RTOL
-        assert rel(f["h_pair"][1], ref.coriolis_times(jnp.asarray(qd), jnp.asarray(w))) < RTOL
-        assert rel(f["h_pair"][1], robot.coriolis_matrix(arm, q, qd) @ w) < 1e-11
-        assert rel(f["jdot_w"], robot.jacobian_rate_times(frames, jnp.asarray(w))) < RTOL
-        assert rel(f["friction"], robot.friction_torque(arm, qd)) < RTOL
-        assert rel(f["rot_err"], robot.rotation_error(frames[-1, :3, :3],
-                                                      frames[3, :3, :3])) < RTOL
+        assert rel(f["h_pair"][0], r["h_qd"]) < RTOL
+        assert rel(f["h_pair"][1], r["coriolis_times"]) < RTOL
+        assert rel(f["h_pair"][1], r["christoffel_qd_w"]) < 1e-11
 
 
 def test_small_solves_equal_numpy():
