@@ -6,6 +6,10 @@
   temporary folder unless the caller names one), set before JAX starts, so that a pytest
   worker, a subprocess (the CLI, a notebook's kernel) or a test that builds the same program
   again loads what another one compiled.
+- The tests' programs compile with LLVM's optimisation off (``TEST_XLA_FLAGS``, added to the
+  caller's ``XLA_FLAGS`` before JAX starts): XLA's own passes are unchanged, the values equal
+  the default options' to round-off, and compiling, most of the suite's time, is shorter.
+- The longest modules run first (``LONGEST_FIRST``; each worker runs whole modules).
 - A compile budget: every XLA compile and JAX trace is counted per test and per program, and
   the run ends with the tests and programs that cost the most compile time.
 """
