@@ -76,15 +76,6 @@ def measure(flags: str) -> dict:
     return json.loads(line[4:])
 
 
-def commit() -> dict:
-    def git(*args):
-        r = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
-        return r.stdout.strip() if r.returncode == 0 else None
-
-    return {"commit": git("rev-parse", "HEAD"),
-            "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
-
-
 def main() -> None:
     runs = {name: measure(flags) for name, flags in OPTIONS.items()}
     ref = runs["default"]["values"]
@@ -92,16 +83,11 @@ def main() -> None:
         run["max_relative_difference"] = max(
             abs(a - b) / max(abs(b), 1e-300) for key in ref
             for a, b in zip(run["values"][key], ref[key], strict=True))
-    doc = {"machine": {"cpu": platform.processor() or platform.machine(),
-                       "cores": os.cpu_count(), "python": platform.python_version()},
-           **commit(), "options": OPTIONS, "runs": runs}
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in
-                   Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
-        doc["machine"]["cpu"] = cpu
-    except (OSError, StopIteration):
-        pass
+    from jaxbiman.bench.timing import cpu_model, source
+
+    doc = {"machine": {"cpu": cpu_model(), "cores": os.cpu_count(),
+                       "python": platform.python_version()},
+           **source(), "options": OPTIONS, "runs": runs}
     (HERE / "test_options.json").write_text(json.dumps(doc, indent=1) + "\n")
     rows = list(runs["default"]["times"])
     lines = [f"# The tests' compile options against the default ({doc['machine']['cpu']}, "
