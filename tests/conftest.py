@@ -22,7 +22,7 @@ from collections import defaultdict
 from pathlib import Path
 
 #: the compile options of the tests' programs: compiling is most of the suite's time, and
-#: these cut it by a fifth to a third at equal values (docs in tests/README.md)
+#: these shorten it at equal values (benchmarks/test_options.md, tests/README.md)
 TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:  # the controller's choice reaches the workers
