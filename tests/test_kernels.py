@@ -143,9 +143,8 @@ def test_control_errors_give_the_same_numbers_in_both_layouts():
 SHORT = 300  # control steps: the paper scenarios of test_simulation and notebook 01, shared
 
 
-def _variants():
-    """Each paper scenario, plus one that exercises every static option of the step."""
-    out = {name: jb.paper_scenario(name, n_steps=SHORT) for name in jb.PAPER_SCENARIOS}
+def _options_variant():
+    """A scenario that exercises every static option of the step."""
     base = jb.paper_scenario("hybrid_external", n_steps=SHORT // 3, substeps=3,
                              law_form="continuous", arm=jb.puma560(friction=True))
     diagonal = lambda law: dataclasses.replace(law, product="diagonal")
@@ -153,17 +152,65 @@ def _variants():
                                task=diagonal(base.controller.task),
                                joint=diagonal(base.controller.joint))
     push = dataclasses.replace(base.push, point="elbow")
-    out["options"] = base.replace(controller=ctrl, push=push, n_steps=SHORT // 3)
-    return out
+    return base.replace(controller=ctrl, push=push, n_steps=SHORT // 3)
+
+
+def _leaf_batch(base, extra=()):
+    """``base`` with every numeric leaf perturbed in turn, found by walking the tree (so a new
+    field is covered without editing a test): element 0 is the base itself, element j the base
+    with leaf ``numeric[j - 1]`` perturbed; then the scenarios ``extra`` (of the same
+    structure). Returns (batch, paths of the numeric leaves)."""
+    paths, leaves = zip(*jax.tree_util.tree_flatten_with_path(base)[0], strict=True)
+    treedef = jax.tree_util.tree_structure(base)
+    numeric = [i for i, x in enumerate(leaves) if jnp.issubdtype(jnp.result_type(x),
+                                                                 jnp.floating)]
+    others = [jax.tree_util.tree_leaves(sc) for sc in extra]
+    B = len(numeric) + 1
+
+    def batch(i, x):
+        x = jnp.asarray(x)
+        stacked = jnp.broadcast_to(x, (B,) + x.shape)
+        if i in numeric:
+            j = numeric.index(i) + 1
+            stacked = stacked.at[j].set(x * (1 + 1e-3) + 1e-4)
+        return jnp.concatenate([stacked] + [jnp.asarray(o[i], x.dtype)[None] for o in others])
+
+    batched = jax.tree_util.tree_unflatten(treedef, [batch(i, x) for i, x in enumerate(leaves)])
+    return batched, [jax.tree_util.keystr(paths[i]) for i in numeric]
+
+
+def _both_engines(batched):
+    """Logs and final states of the batch on both engines: one program per engine."""
+    return {eng: jax.jit(jax.vmap(lambda s, eng=eng: simulate.rollout(
+        s, return_state=True, engine=eng)))(batched) for eng in simulate.ENGINES}
+
+
+#: the paper scenarios other than the leaf base, appended to its leaf batch
+OTHER_PAPER = [name for name in jb.PAPER_SCENARIOS if name != "hybrid_external"]
 
 
 @pytest.fixture(scope="module")
-def rollouts():
-    """Logs and final states of both engines (one compilation per engine and structure)."""
-    res = {}
-    for name, sc in _variants().items():
-        res[name] = {eng: simulate.rollout(sc, return_state=True, engine=eng)
-                     for eng in simulate.ENGINES}
+def paper_leaves():
+    """The leaf batch of hybrid_external (SHORT steps) with the other paper scenarios appended,
+    on both engines: one batched program per engine serves the paper scenarios' comparison and
+    the paper base's leaf test."""
+    base = jb.paper_scenario("hybrid_external", n_steps=SHORT)
+    batched, names = _leaf_batch(base, [jb.paper_scenario(n, n_steps=SHORT)
+                                        for n in OTHER_PAPER])
+    return _both_engines(batched), names
+
+
+@pytest.fixture(scope="module")
+def rollouts(paper_leaves):
+    """Logs and final states of both engines for each paper scenario (taken from the paper
+    leaf batch) and the all-options variant (one compilation per engine)."""
+    runs, names = paper_leaves
+    at = {"hybrid_external": 0, **{n: len(names) + 1 + k for k, n in enumerate(OTHER_PAPER)}}
+    res = {name: {eng: jax.tree_util.tree_map(lambda x, j=j: x[j], runs[eng])
+                  for eng in simulate.ENGINES} for name, j in at.items()}
+    sc = _options_variant()
+    res["options"] = {eng: simulate.rollout(sc, return_state=True, engine=eng)
+                      for eng in simulate.ENGINES}
     return res
 
 
@@ -265,58 +312,36 @@ def test_arm_kernels_equal_pinocchio(states, fast_terms):
         assert rel(f["h_qd"], h) < 1e-10
 
 
-LEAF_STEPS = 40
-#: leaves that cannot move a 40-step hybrid_external log, each for a stated reason: the smooth
-#: Coulomb sign's scale (the default arm has no friction), the joint position, speed and effort
-#: limits (data for users, not in the dynamics), the redundancy gains (idle for a 6-joint arm)
-#: and the failure limits (thresholds not reached; their margins do not bind, the drop margin
-#: being the smallest). The ball radius moves the log's margin column
+LEAF_STEPS = 40  # the hardware base's horizon
+#: leaves that cannot move a hybrid_external log of SHORT steps, each for a stated reason: the
+#: smooth Coulomb sign's scale (the default arm has no friction), the joint position, speed and
+#: effort limits (data for users, not in the dynamics), the redundancy gains (idle for a
+#: 6-joint arm) and the failure limits (thresholds not reached; their margins do not bind, the
+#: drop margin being the smallest). The ball radius moves the log's margin column
 #: (Log.margin, the drop margin) though the ball is not dropped.
 IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".arm.velocity_limit",
                ".arm.effort_limit", ".limits.max_joint_speed", ".limits.max_position_error",
                ".redundancy.gain", ".redundancy.damping"}
 
 
-
-
-def _paper_base():
-    return jb.paper_scenario("hybrid_external", n_steps=LEAF_STEPS)
-
-
-def _hardware_base():
-    return hardware_base(LEAF_STEPS)
+@pytest.fixture(scope="module")
+def hardware_leaves():
+    """The leaf batch of the hardware base (LEAF_STEPS), on both engines."""
+    batched, names = _leaf_batch(hardware_base(LEAF_STEPS))
+    return _both_engines(batched), names
 
 
 #: the hardware base has no further idle leaf: its new leaves all move the log.
-@pytest.mark.parametrize("make_base", [pytest.param(_paper_base, id="paper"),
-                                       pytest.param(_hardware_base, id="hardware")])
-def test_every_scenario_leaf_moves_both_engines_the_same_way(make_base):
-    """Perturb every numeric leaf of a Scenario, found by walking the tree (so a new field is
-    covered without editing this test), one leaf per batch element: both engines must give
-    the same log for each. A leaf that one engine ignored would move only the other's. The
+@pytest.mark.parametrize("leaves", ["paper_leaves", "hardware_leaves"])
+def test_every_scenario_leaf_moves_both_engines_the_same_way(leaves, request):
+    """Perturb every numeric leaf of a Scenario, one leaf per batch element: both engines must
+    give the same log for each. A leaf that one engine ignored would move only the other's. The
     second base switches every hardware model on (jaxbiman.hardware and the random
     disturbances), so their leaves are covered too."""
-    base = make_base()
-    paths, leaves = zip(*jax.tree_util.tree_flatten_with_path(base)[0], strict=True)
-    treedef = jax.tree_util.tree_structure(base)
-    numeric = [i for i, x in enumerate(leaves) if jnp.issubdtype(jnp.result_type(x),
-                                                                 jnp.floating)]
-    B = len(numeric) + 1  # element 0: the base itself
-
-    def batch(i, x):
-        x = jnp.asarray(x)
-        stacked = jnp.broadcast_to(x, (B,) + x.shape)
-        if i not in numeric:
-            return stacked
-        j = numeric.index(i) + 1
-        return stacked.at[j].set(x * (1 + 1e-3) + 1e-4)
-
-    batched = jax.tree_util.tree_unflatten(treedef, [batch(i, x) for i, x in enumerate(leaves)])
-    run = {eng: jax.jit(jax.vmap(lambda s, eng=eng: simulate.rollout(s, engine=eng)))(batched)
-           for eng in ("fast", "reference")}
+    runs, names = request.getfixturevalue(leaves)
+    run = {eng: runs[eng][0] for eng in simulate.ENGINES}  # the logs
     idle = set()
-    for j, i in enumerate(numeric, start=1):
-        name = jax.tree_util.keystr(paths[i])
+    for j, name in enumerate(names, start=1):
         changed = False
         for field in run["reference"]._fields:
             f = np.asarray(getattr(run["fast"], field)[j], float)
@@ -340,14 +365,17 @@ def _conditionals(sc, run=None) -> int:
 
 
 def _in_a_fresh_process(code: str) -> dict:
-    """Run ``code`` in a new Python process without this one's XLA_FLAGS (so the options it
-    sets are the ones JAX starts with) and return what it printed as ``JSON{...}``."""
+    """Run ``code`` in a new Python process whose XLA_FLAGS are only the tests' compile options
+    (so the backend options it sets are the ones JAX starts with, and it compiles as quickly as
+    this process) and return what it printed as ``JSON{...}``."""
     import json
     import os
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    from conftest import TEST_XLA_FLAGS
+
+    env = {**os.environ, "XLA_FLAGS": TEST_XLA_FLAGS}
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=900)
     line = next((x for x in res.stdout.splitlines() if x.startswith("JSON")), None)
@@ -358,10 +386,10 @@ def _in_a_fresh_process(code: str) -> dict:
 def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkeypatch):
     """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a rollout
     compiles as one kernel (XLA:CPU's small call) on the reference engine and gives this
-    process's values (default options) to 1e-12; the fast engine traces its fusion cuts under
-    the default options and none under multi-output fusion; a user's own backend options are
-    kept. The subprocess compiles the reference program that test_simulation's substeps test
-    compiles in this process (task_space, 300 steps)."""
+    process's values (without the backend options) to 1e-12; the fast engine traces its fusion
+    cuts under the default options and none under multi-output fusion; a user's own backend
+    options are kept. The subprocess compiles the reference program that test_simulation's
+    substeps test compiles in this process (task_space, 300 steps)."""
     import os
 
     user = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
@@ -403,9 +431,10 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkey
 def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
     """Under XLA:CPU's multi-output fusion (``use_cpu_options(True)``, what the command line
     turns on for sweeps on the fast engine), set in a fresh process before JAX starts, the fast
-    engine's batch traces no fusion cut and gives this process's values (default options, the
-    cuts in) to 1e-12: the vmapped evaluate of test_vmapped_evaluate_equals_single_reference_runs,
-    whose program this process has compiled already."""
+    engine's batch traces no fusion cut and gives this process's values (without multi-output
+    fusion, the cuts in) to 1e-12: the vmapped evaluate of
+    test_vmapped_evaluate_equals_single_reference_runs, whose program this process has compiled
+    already."""
     code = (
         "import json, jax\n"
         "from jaxbiman.kernels import xla\n"
