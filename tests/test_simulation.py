@@ -127,8 +127,9 @@ def test_gradient_stays_finite_after_an_instability(override):
 
 def test_gradient_is_finite_when_the_ball_drops_at_the_first_step():
     """Found by the property test: a 229 m spring drops the ball at once, no step counts, the
-    RMS error is sqrt(0) = 0 and its plain gradient was NaN (now the safe sqrt's zero)."""
-    sc = paper_scenario("hybrid_external", n_steps=40, ball__natural_length=228.9,
+    RMS error is sqrt(0) = 0 and its plain gradient was NaN (now the safe sqrt's zero). The
+    horizon of the instability test: the same gradient program, compiled once."""
+    sc = paper_scenario("hybrid_external", n_steps=100, ball__natural_length=228.9,
                         limits__max_joint_speed=43.0, limits__max_position_error=19.0)
 
     def loss(margin):
