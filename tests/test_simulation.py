@@ -111,7 +111,8 @@ def test_gradient_through_rollout_matches_finite_differences():
 def test_gradient_stays_finite_after_an_instability(override):
     """The forward Summary of a run that blows up is finite, and so must its gradient
     be; the frozen state is the last one within the limits."""
-    sc = paper_scenario("task_space", n_steps=100).replace(**override)
+    # the horizon of test_studies' drop-gradient test: the same gradient program
+    sc = paper_scenario("task_space", n_steps=200).replace(**override)
     log, final = simulate.rollout(sc, return_state=True)
     assert int(final.failure) == 2
     assert float(np.max(np.abs(np.asarray(final.qd)))) <= float(sc.limits.max_joint_speed)
@@ -129,7 +130,7 @@ def test_gradient_is_finite_when_the_ball_drops_at_the_first_step():
     """Found by the property test: a 229 m spring drops the ball at once, no step counts, the
     RMS error is sqrt(0) = 0 and its plain gradient was NaN (now the safe sqrt's zero). The
     horizon of the instability test: the same gradient program, compiled once."""
-    sc = paper_scenario("hybrid_external", n_steps=100, ball__natural_length=228.9,
+    sc = paper_scenario("hybrid_external", n_steps=200, ball__natural_length=228.9,
                         limits__max_joint_speed=43.0, limits__max_position_error=19.0)
 
     def loss(margin):

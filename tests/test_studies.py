@@ -678,7 +678,9 @@ def test_robust_cost_has_a_gradient_before_and_after_a_drop():
     import jax
     import jax.numpy as jnp
 
-    dropped = paper_scenario("no_adaptation", n_steps=200)  # drops at 0.149 s
+    # drops at 0.149 s; the horizon of test_simulation's gradients after a failure: one
+    # compiled gradient program for the three
+    dropped = paper_scenario("no_adaptation", n_steps=200)
 
     def cost(margin):
         sc = dropped.replace(controller__margin=margin)
