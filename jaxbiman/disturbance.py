@@ -57,7 +57,7 @@ class Vibration:
     """
 
     amplitude: jax.Array = param(10.0, unit="N", low=0.0)
-    frequency: jax.Array = param(50.0, unit="Hz", low=0.0)
+    frequency: jax.Array = param(50.0, unit="Hz", low=0.0, resolved=True)
 
     def forces(self, t, axis):
         """Rectified vibration forces on the (left, right) hands, each (3,) N, at time t s.
@@ -99,7 +99,7 @@ class Push:
     """
 
     amplitude: jax.Array = param(0.0, unit="N", low=0.0)
-    frequency: jax.Array = param(1.0, unit="Hz", low=0.0)
+    frequency: jax.Array = param(1.0, unit="Hz", low=0.0, resolved=True)
     direction: jax.Array = _direction_field()
     joint_mask: jax.Array = _joint_mask_field()
     point: str = choice("end_effector", POINTS)
@@ -144,8 +144,8 @@ class RandomVibration:
     """
 
     rms: jax.Array = param(10.0, unit="N", low=0.0)
-    f_low: jax.Array = param(20.0, unit="Hz", low=0.0)
-    f_high: jax.Array = param(100.0, unit="Hz", low=0.0)
+    f_low: jax.Array = param(20.0, unit="Hz", low=0.0, at_most="f_high")
+    f_high: jax.Array = param(100.0, unit="Hz", low=0.0, resolved=True)
     seed: jax.Array = _seed_field()
     components: int = dataclasses.field(default=32, metadata=dict(static=True))
 
@@ -184,11 +184,11 @@ class RandomPush:
         seed: () int, the realisation.
     """
 
-    amplitude_low: jax.Array = param(0.0, unit="N", low=0.0)
+    amplitude_low: jax.Array = param(0.0, unit="N", low=0.0, at_most="amplitude_high")
     amplitude_high: jax.Array = param(100.0, unit="N", low=0.0)
-    onset_low: jax.Array = param(0.0, unit="s", low=0.0)
+    onset_low: jax.Array = param(0.0, unit="s", low=0.0, at_most="onset_high")
     onset_high: jax.Array = param(2.0, unit="s", low=0.0)
-    frequency: jax.Array = param(1.0, unit="Hz", low=0.0)
+    frequency: jax.Array = param(1.0, unit="Hz", low=0.0, resolved=True)
     direction: jax.Array = _direction_field()
     joint_mask: jax.Array = _joint_mask_field()
     seed: jax.Array = _seed_field()

@@ -22,16 +22,20 @@ import jax
 import numpy as np
 
 __all__ = ["param", "part", "choice", "check", "take", "scale", "unit", "scalar_paths", "require",
-           "traced"]
+           "traced", "declared"]
 
 
 def param(default=dataclasses.MISSING, *, unit: str, low=None, high=None, low_open=False,
-          high_open=False, shape=(), factory=None, infinite=False):
+          high_open=False, shape=(), factory=None, infinite=False, resolved=False,
+          at_most=None):
     """A numeric leaf with its unit, allowed range [low, high] (open ends with ``low_open`` /
     ``high_open``; None: unbounded) and shape (ints or size names); ``infinite=True`` also
-    allows +inf (a limit that is off)."""
+    allows +inf (a limit that is off). Checks across fields, declared here and made by
+    ``scenarios.validate``: ``resolved=True`` marks a frequency (Hz) that the physics step must
+    resolve; ``at_most="other"`` a value that must not exceed the sibling field ``other`` (the
+    low end of a range)."""
     meta = dict(unit=unit, low=low, high=high, low_open=low_open, high_open=high_open,
-                shape=tuple(shape), infinite=infinite)
+                shape=tuple(shape), infinite=infinite, resolved=resolved, at_most=at_most)
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -46,6 +50,15 @@ def part(factory, **sizes):
 def choice(default, choices):
     """A static (non-leaf) string field restricted to ``choices``."""
     return dataclasses.field(default=default, metadata=dict(static=True, choices=tuple(choices)))
+
+
+def declared(obj, key: str) -> dict:
+    """``{field name: declared value}`` of the fields of the dataclass ``obj`` that declare
+    ``key`` in their :func:`param` (e.g. ``"resolved"`` or ``"at_most"``); {} for anything
+    else."""
+    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        return {}
+    return {f.name: f.metadata[key] for f in dataclasses.fields(obj) if f.metadata.get(key)}
 
 
 def traced(*xs) -> bool:

@@ -23,7 +23,7 @@ from . import adaptation, arms, control, fields, robot
 from .control import Controller
 from .disturbance import Push, Vibration
 from .failure import Limits
-from .fields import param, require, traced
+from .fields import declared, param, require, traced
 from .fields import part as _part
 from .hardware import Actuators, Sensors
 from .payload import Ball
@@ -492,27 +492,28 @@ def _validate_arm(arm: Arm, name: str = "Scenario.arm"):
 
 
 def _validate_resolution(sc: Scenario, name: str, dist) -> None:
-    """A disturbance with a ``frequency`` (or a band up to ``f_high``) must be resolved by the
-    physics step; a random one's ranges must be ordered (low <= high)."""
-    for low, high in (("f_low", "f_high"), ("amplitude_low", "amplitude_high"),
-                      ("onset_low", "onset_high")):
-        if hasattr(dist, low) and not traced(getattr(dist, low), getattr(dist, high)) and np.any(
+    """What a disturbance's fields declare (``fields.param``): each ``at_most`` field must not
+    exceed the field it names (a random one's ranges, low <= high), each ``resolved`` field (a
+    frequency, Hz; a band's upper edge) must be resolved by the physics step."""
+    for low, high in declared(dist, "at_most").items():
+        if not traced(getattr(dist, low), getattr(dist, high)) and np.any(
                 _values(getattr(dist, low)) > _values(getattr(dist, high))):
             raise ValueError(f"Scenario.{name}.{low} = {np.max(_values(getattr(dist, low))):g} "
                              f"is out of range: allowed [0, {name}.{high}] (low <= high)")
-    key = "frequency" if hasattr(dist, "frequency") else "f_high"
-    if not hasattr(dist, key) or traced(sc.control_dt, getattr(dist, key)):
-        return
-    h = _values(sc.control_dt) / sc.substeps
-    fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
-    f = _values(getattr(dist, key))
-    if np.any(f > fmax):
-        need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD * np.max(_values(sc.control_dt))))
-        raise ValueError(
-            f"Scenario.{name}.{key} = {np.max(f):g} Hz cannot be resolved by the physics "
-            f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
-            f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
-        )
+    for key in declared(dist, "resolved"):
+        if traced(sc.control_dt, getattr(dist, key)):
+            continue
+        h = _values(sc.control_dt) / sc.substeps
+        fmax = 1.0 / (MIN_SAMPLES_PER_PERIOD * h)
+        f = _values(getattr(dist, key))
+        if np.any(f > fmax):
+            need = int(np.ceil(np.max(f) * MIN_SAMPLES_PER_PERIOD
+                               * np.max(_values(sc.control_dt))))
+            raise ValueError(
+                f"Scenario.{name}.{key} = {np.max(f):g} Hz cannot be resolved by the physics "
+                f"step {np.max(h):g} s: allowed [0, {np.min(fmax):g}] Hz "
+                f"({MIN_SAMPLES_PER_PERIOD} steps per period); use substeps >= {need}"
+            )
 
 
 def _validate_delay(sc: Scenario) -> None:

@@ -5,7 +5,8 @@ Two adaptive laws are written here, in this test file only, against the
 impedance (no adaptation; Hogan's impedance control) and an error-scheduled impedance whose
 target stiffness and damping fall as a / (1 + b ||eps||^2) and which the state follows with a
 first-order lag. Both run on the reference engine and on the fast engine (``run_sweep``), and
-the two engines give the same numbers.
+the two engines give the same numbers. A disturbance is written here too (a chirp), whose
+fields declare the checks that validation makes on them.
 """
 
 import dataclasses
@@ -18,7 +19,7 @@ import pytest
 import jaxbiman as jb
 from jaxbiman import simulate
 from jaxbiman.adaptation import AdaptiveState
-from jaxbiman.algebra import diag, dot, mv, zeros_like
+from jaxbiman.algebra import diag, dot, maximum, minimum, mv, zeros_like
 from jaxbiman.fields import param
 
 
@@ -141,3 +142,45 @@ def test_a_user_law_declared_with_param_is_validated_by_the_walk():
         sc.replace(controller__task=dataclasses.replace(law, stiffness=-law.stiffness / 400))
     with pytest.raises(ValueError, match=r"controller\.task\.damping must have shape \(6,\)"):
         sc.replace(controller__task=dataclasses.replace(law, damping=jnp.ones(5)))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Chirp:
+    """A vibration of the object whose frequency sweeps linearly from f_start to f_end Hz over
+    sweep_time s, rectified like eq. (25). Its fields have names of their own; what validation
+    checks across them is declared on them (``resolved``, ``at_most``)."""
+
+    amplitude: jax.Array = param(10.0, unit="N", low=0.0)
+    f_start: jax.Array = param(20.0, unit="Hz", low=0.0, at_most="f_end")
+    f_end: jax.Array = param(80.0, unit="Hz", low=0.0, resolved=True)
+    sweep_time: jax.Array = param(1.0, unit="s", low=0.0, low_open=True)
+
+    def forces(self, t, axis):
+        rate = (self.f_end - self.f_start) / self.sweep_time  # Hz/s
+        y = self.amplitude * jnp.sin(2 * jnp.pi * self.f_start * t + jnp.pi * rate * t * t)
+        return minimum(y, 0.0) * axis, maximum(y, 0.0) * axis
+
+
+def test_a_user_disturbance_is_checked_by_what_its_fields_declare():
+    """The chirp's upper frequency must be resolved by the physics step and its range ordered,
+    as declared; at f_start = f_end it is the paper's vibration, log for log."""
+    base = jb.paper_scenario("task_space", n_steps=SHORT)
+    with pytest.raises(ValueError, match=r"Scenario\.vibration\.f_end = 2000 Hz cannot be "
+                                         r"resolved .* use substeps >= 20"):
+        base.replace(vibration=Chirp(f_end=2000.0))
+    with pytest.raises(ValueError, match=r"Scenario\.vibration\.f_start = 90 is out of range: "
+                                         r"allowed \[0, vibration\.f_end\] \(low <= high\)"):
+        base.replace(vibration=Chirp(f_start=90.0))
+    with pytest.raises(ValueError, match=r"Scenario\.vibration\.sweep_time = 0 is out of range"):
+        base.replace(vibration=Chirp(sweep_time=0.0))
+    assert base.replace(vibration=Chirp(f_end=2000.0), substeps=20).substeps == 20
+    steady = Chirp(amplitude=10.0, f_start=50.0, f_end=50.0)
+    paper = base.replace(vibration=jb.Vibration(amplitude=10.0, frequency=50.0))
+    a = simulate.rollout(base.replace(vibration=steady), engine="reference")
+    b = simulate.rollout(paper, engine="reference")
+    np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
+    # and the chirp acted: without it the hands move otherwise
+    still = simulate.rollout(base.replace(vibration=dataclasses.replace(steady, amplitude=0.0)),
+                             engine="reference")
+    assert float(jnp.max(jnp.abs(still.x - a.x))) > 1e-6
