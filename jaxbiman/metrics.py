@@ -21,7 +21,7 @@ from .algebra import apply, max_all, maximum, minimum, safe_sqrt, sum_last, wher
 from .failure import FAILURE_NAMES
 
 __all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "ORIENTATION_WEIGHT", "init", "update",
-           "finalize", "summarise", "safe_sqrt", "to_json"]
+           "finalize", "summarise", "safe_sqrt", "to_json", "metric", "ARM", "TASK", "JOINT"]
 
 #: m/rad: how much a radian of hand orientation error counts against a metre of position error
 #: in ``Summary.rms_pose_error_m`` (1 mrad weighs as 0.1 mm). A fixed constant, so that no gain
@@ -55,6 +55,17 @@ class Accumulator(NamedTuple):
     failure: jax.Array  # () int32
     failure_time: jax.Array  # () s
     margin: jax.Array  # () min of the live steps' failure margins
+
+
+#: a metric's own dimensions after any condition axes: per arm, per arm and task-space
+#: component, per arm and joint
+ARM, TASK, JOINT = ("arm",), ("arm", "component"), ("arm", "joint")
+
+
+def metric(dims=()):
+    """A :class:`Summary` field that declares its own dimensions (a tuple of names; () for a
+    scalar), which labelled results (:mod:`jaxbiman.results`) give its trailing axes."""
+    return dataclasses.field(metadata=dict(dims=tuple(dims)))
 
 
 @jax.tree_util.register_dataclass
@@ -95,29 +106,29 @@ class Summary:
             minimum, so its gradient is that of the binding step and check.
     """
 
-    completed: jax.Array
-    failure: jax.Array
-    failure_time_s: jax.Array
-    rms_tracking_error: jax.Array
-    max_tracking_error: jax.Array
-    rms_position_error_m: jax.Array
-    max_position_error_m: jax.Array
-    rms_orientation_error_rad: jax.Array
-    rms_pose_error_m: jax.Array
-    peak_stiffness_diag: jax.Array
-    mean_abs_stiffness_diag: jax.Array
-    peak_damping_diag: jax.Array
-    mean_abs_damping_diag: jax.Array
-    peak_force: jax.Array
-    mean_abs_force: jax.Array
-    peak_joint_stiffness_diag: jax.Array
-    peak_joint_damping_diag: jax.Array
-    effort: jax.Array
-    adaptive_effort: jax.Array
-    duration_s: jax.Array
-    max_hand_distance_m: jax.Array
-    max_joint_speed: jax.Array
-    margin: jax.Array
+    completed: jax.Array = metric(())
+    failure: jax.Array = metric(())
+    failure_time_s: jax.Array = metric(())
+    rms_tracking_error: jax.Array = metric(ARM)
+    max_tracking_error: jax.Array = metric(ARM)
+    rms_position_error_m: jax.Array = metric(ARM)
+    max_position_error_m: jax.Array = metric(ARM)
+    rms_orientation_error_rad: jax.Array = metric(ARM)
+    rms_pose_error_m: jax.Array = metric(ARM)
+    peak_stiffness_diag: jax.Array = metric(TASK)
+    mean_abs_stiffness_diag: jax.Array = metric(TASK)
+    peak_damping_diag: jax.Array = metric(TASK)
+    mean_abs_damping_diag: jax.Array = metric(TASK)
+    peak_force: jax.Array = metric(TASK)
+    mean_abs_force: jax.Array = metric(TASK)
+    peak_joint_stiffness_diag: jax.Array = metric(JOINT)
+    peak_joint_damping_diag: jax.Array = metric(JOINT)
+    effort: jax.Array = metric(ARM)
+    adaptive_effort: jax.Array = metric(ARM)
+    duration_s: jax.Array = metric(())
+    max_hand_distance_m: jax.Array = metric(())
+    max_joint_speed: jax.Array = metric(())
+    margin: jax.Array = metric(())
 
     def __getitem__(self, key: str):
         return getattr(self, key)
@@ -126,14 +137,25 @@ class Summary:
         """Field names, as for a dict."""
         return [f.name for f in dataclasses.fields(self)]
 
+    @classmethod
+    def dims(cls, name: str) -> tuple:
+        """The dimensions that the metric ``name`` declares (:func:`metric`)."""
+        for f in dataclasses.fields(cls):
+            if f.name == name:
+                return f.metadata["dims"]
+        raise KeyError(f"Summary has no metric {name!r}")
+
 
 def init(n: int, dtype=float) -> Accumulator:
     """Empty accumulator for arms with n joints."""
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
     zero = jnp.zeros((), dtype)
-    return Accumulator(zero, zero, z2, z2, z2, z2, z2, z6, z6, z6, z6, z6, z6, zn, zn, z2, z2,
-                       zero, zero, jnp.array(0, jnp.int32), jnp.array(jnp.nan, dtype),
-                       jnp.ones((), dtype))
+    return Accumulator(
+        count=zero, time=zero, sum_eps2=z2, max_eps=z2, sum_pos2=z2, max_pos=z2, sum_rot2=z2,
+        peak_k=z6, sum_k=z6, peak_d=z6, sum_d=z6, peak_f=z6, sum_f=z6, peak_kj=zn, peak_dj=zn,
+        effort=z2, adaptive_effort=z2, max_distance=zero, max_speed=zero,
+        failure=jnp.array(0, jnp.int32), failure_time=jnp.array(jnp.nan, dtype),
+        margin=jnp.ones((), dtype))
 
 
 def update(acc: Accumulator, row) -> Accumulator:

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .metrics import FAILURE_NAMES
+from .metrics import FAILURE_NAMES, Summary
 
 __all__ = ["SweepResult", "COMPONENTS", "SIDES", "metric_dims"]
 
@@ -26,14 +26,14 @@ COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 def metric_dims(name: str, shape: tuple) -> tuple:
-    """Names of a metric's own dimensions (after the condition axis): () for scalars,
-    ('arm',), ('arm', 'component') for task-space (2, 6) and ('arm', 'joint') for (2, n)."""
-    if len(shape) == 0:
-        return ()
-    if len(shape) == 1:
-        return ("arm",)
-    joint = name.startswith("peak_joint")
-    return ("arm", "joint" if joint else "component")
+    """Names of a metric's own dimensions (after the condition axis), as the metric declares
+    them (:meth:`Summary.dims <jaxbiman.metrics.Summary.dims>`), checked against its
+    ``shape``."""
+    dims = Summary.dims(name)
+    if len(dims) != len(shape):
+        raise ValueError(f"metric {name!r} declares dimensions {dims}, but its values have "
+                         f"shape {tuple(shape)} after the condition axis")
+    return dims
 
 
 @dataclasses.dataclass(frozen=True)

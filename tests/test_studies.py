@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxbiman import cli, executables, simulate, sweep, tuning
+from jaxbiman import cli, executables, results, simulate, sweep, tuning
 from jaxbiman.scenarios import paper_scenario
 
 AXES = {"vibration.amplitude": [0.0, 10.0, 60.0], "ball.mass": [0.5, 2.0]}
@@ -545,6 +545,14 @@ def test_sweep_result_to_xarray(labelled):
     got = ds["rms_tracking_error"].sel({"vibration.amplitude": 60.0, "ball.mass": 2.0}).values
     np.testing.assert_array_equal(got, labelled.grid("rms_tracking_error")[2, 1])
     assert json.loads(ds.attrs["scenario"])["ball"]["radius"] == 0.25
+    # each metric's own dimensions are the ones it declares, and match its values' shape
+    from jaxbiman.metrics import Summary
+
+    for name in Summary.__dataclass_fields__:
+        assert ds[name].dims == labelled.dims + Summary.dims(name), name
+    assert Summary.dims("peak_joint_damping_diag") == ("arm", "joint")
+    with pytest.raises(ValueError, match="declares dimensions \\('arm',\\), but its values"):
+        results.metric_dims("effort", (2, 6))
 
 
 def test_load_sweep_returns_the_same_labelled_result(tmp_path, base):
