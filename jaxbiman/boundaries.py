@@ -43,7 +43,7 @@ from . import executables
 from .scenarios import Scenario, get_path, scalar_fields, set_path, validate
 from .simulate import evaluate
 from .sweep import batched_scenario, grid
-from .tuning import GAINS, log_gains, positive_gains, with_gains
+from .tuning import GAINS, log_gains, positive_gains, with_log_gains
 
 __all__ = ["Boundary", "boundary", "trace_crossings", "sensitivity", "sensitivity_table",
            "grid_boundary", "STATUSES"]
@@ -371,7 +371,7 @@ def sensitivity(result: Boundary, base: Scenario, paths=None, *,
     margins = _margins(in_axes, result.along, engine)
 
     def derivatives(b, u, x):  # (k + 1, N): d margin along each gain entry, then along x
-        margin = lambda u, x: margins(with_gains(b, unravel(u)), x)
+        margin = lambda u, x: margins(with_log_gains(b, unravel(u)), x)
         tangents_u = jnp.concatenate([jnp.eye(u.size, dtype=dtype),
                                       jnp.zeros((1, u.size), dtype)])
         tangents_x = jnp.concatenate([jnp.zeros((u.size, n), dtype), jnp.ones((1, n), dtype)])

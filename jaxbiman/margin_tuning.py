@@ -28,7 +28,7 @@ from jax.flatten_util import ravel_pytree
 from .boundaries import boundary, sensitivity
 from .scenarios import Scenario
 from .simulate import evaluate
-from .tuning import log_gains, with_gains
+from .tuning import log_gains, with_log_gains
 
 __all__ = ["MarginTuneResult", "tune_margin", "softmin"]
 
@@ -74,7 +74,7 @@ def _effort_and_gradient(base: Scenario, paths, dtype):
     flat, unravel = ravel_pytree(theta)
 
     def effort(u):
-        return jnp.sum(evaluate(with_gains(base, unravel(u)), engine="reference").effort)
+        return jnp.sum(evaluate(with_log_gains(base, unravel(u)), engine="reference").effort)
 
     def both(u):
         tangents = jnp.eye(u.size, dtype=dtype)
@@ -117,7 +117,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
     traces = {}
     u_now = u0
     for k in range(steps + 1):
-        sc = with_gains(base, unravel(jnp.asarray(u_now, dtype)))
+        sc = with_log_gains(base, unravel(jnp.asarray(u_now, dtype)))
         window = (lo, hi) if previous is None else (
             max(lo, 0.8 * np.nanmin(previous)), min(hi, 1.25 * np.nanmax(previous)))
         res = boundary(sc, along, across, bracket=window, tol=tol)

@@ -23,7 +23,7 @@ from .simulate import ENGINES, evaluate
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
            "gradient_engine", "FAST_GRADIENT_BATCH", "FAST_GRADIENT_WORK", "log_gains",
-           "with_gains", "positive_gains",
+           "with_log_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
            "EFFORT_WEIGHT", "FAILURE_PENALTY", "effort_rate", "EFFORT_CAP_WIDTH",
@@ -119,12 +119,12 @@ def _check_descent(who: str, steps, learning_rate, optimizer) -> None:
 
 def log_gains(sc: Scenario, paths) -> dict:
     """``{path: log(gain)}`` at ``paths``, in the scenario's precision (the inverse of
-    :func:`with_gains`)."""
+    :func:`with_log_gains`)."""
     dtype = jnp.result_type(sc.q0)
     return {p: jnp.log(jnp.asarray(get_path(sc, p), dtype)) for p in paths}
 
 
-def with_gains(sc: Scenario, theta: dict) -> Scenario:
+def with_log_gains(sc: Scenario, theta: dict) -> Scenario:
     """``sc`` with the gains exp(theta[path]) at each path."""
     for p, v in theta.items():
         sc = set_path(sc, p, jnp.exp(v))
@@ -315,7 +315,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     log_bounds = _log_bounds(bounds, base, paths, jnp.result_type(base.q0), "tune")
     # One unbatched scenario: the reference engine is the faster one here, and its gradient
     # compiles several times faster than the fast kernels' (docs/PERFORMANCE.md).
-    loss = lambda th: cost(evaluate(with_gains(base, th), engine="reference"))  # noqa: E731
+    loss = lambda th: cost(evaluate(with_log_gains(base, th), engine="reference"))  # noqa: E731
     # optax.adam(lr) is scale_by_adam, then scale(-lr): the learning rate is the run's scale
     opt = optimizer or optax.chain(optax.scale_by_adam(), optax.scale(-1.0))
     start = theta
@@ -326,7 +326,7 @@ def tune(base: Scenario, paths, *, steps: int = 20, learning_rate: float = 0.05,
     done = base.n_steps * np.arange(1, steps + 2)
     history = _exact_start(history, base, start, log_gains(base, paths))
     theta = {p: v[0] for p, v in theta.items()}
-    return TuneResult(with_gains(base, theta), costs[:, 0],
+    return TuneResult(with_log_gains(base, theta), costs[:, 0],
                       {p: v[:, 0] for p, v in history.items()}, seconds, compile_seconds,
                       forward_steps=done, backward_steps=done, engine="reference")
 
@@ -373,7 +373,7 @@ def sensitivity(base: Scenario, paths=GAINS, *, fd_step: float | None = 1e-4) ->
     theta = log_gains(base, paths)
 
     def outputs(th):
-        return _outputs(evaluate(with_gains(base, th), engine="reference"))
+        return _outputs(evaluate(with_log_gains(base, th), engine="reference"))
 
     jac = jax.jit(jax.jacrev(outputs))(theta)  # {path: (2, *shape)}
     forward = jax.jit(outputs)
@@ -585,7 +585,7 @@ class RobustObjective:
 
     def scenario(self, theta: dict) -> Scenario:
         """The base scenario with the gains exp(theta)."""
-        return with_gains(self.base, theta)
+        return with_log_gains(self.base, theta)
 
     def _training(self, train):
         batched, in_axes = self._batched
@@ -632,7 +632,7 @@ class RobustObjective:
         caps = self._caps(train, caps)
         batched, in_axes = self._training(train)
         costs = jax.vmap(self._rollout_cost, in_axes=(in_axes, 0 if caps is not None else None)
-                         )(with_gains(batched, theta), caps)
+                         )(with_log_gains(batched, theta), caps)
         return batch_cost(costs, self.cvar)
 
     def summaries(self, theta: dict, train: dict | None = None) -> Summary:
@@ -640,7 +640,7 @@ class RobustObjective:
         ``theta`` on the training conditions (``train`` as for :meth:`cost`)."""
         batched, in_axes = self._training(train)
         return jax.vmap(lambda sc: evaluate(sc, engine=self.engine, checkpoint=self.checkpoint),
-                        in_axes=(in_axes,))(with_gains(batched, theta))
+                        in_axes=(in_axes,))(with_log_gains(batched, theta))
 
     def __call__(self, theta: dict):
         """The batch cost at the log-gains ``theta`` (a scalar)."""
