@@ -84,8 +84,9 @@ monitoring.register_event_duration_secs_listener(_listen)
 #: whole module when it is free (``--dist loadfile``), so the longest ones must not be left to
 #: the end, when one worker would run on alone; the rest keep their alphabetical order
 LONGEST_FIRST = ("test_tuning", "test_kernels", "test_studies", "test_notebooks",
-                 "test_simulation", "test_property", "test_hardware", "test_extending",
-                 "test_urdf", "test_boundary", "test_bench")
+                 "test_hardware", "test_boundary", "test_urdf", "test_property",
+                 "test_extending", "test_simulation", "test_bench", "test_robot",
+                 "test_usability")
 
 
 def pytest_collection_modifyitems(config, items):

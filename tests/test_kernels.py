@@ -167,22 +167,25 @@ def _leaf_batch(base, extra=()):
     others = [jax.tree_util.tree_leaves(sc) for sc in extra]
     B = len(numeric) + 1
 
-    def batch(i, x):
-        x = jnp.asarray(x)
-        stacked = jnp.broadcast_to(x, (B,) + x.shape)
+    def batch(i, x):  # in numpy: no program to compile per leaf
+        x = np.asarray(x)
+        stacked = np.array(np.broadcast_to(x, (B,) + x.shape))
         if i in numeric:
-            j = numeric.index(i) + 1
-            stacked = stacked.at[j].set(x * (1 + 1e-3) + 1e-4)
-        return jnp.concatenate([stacked] + [jnp.asarray(o[i], x.dtype)[None] for o in others])
+            stacked[numeric.index(i) + 1] = x * (1 + 1e-3) + 1e-4
+        return np.concatenate([stacked] + [np.asarray(o[i], x.dtype)[None] for o in others])
 
     batched = jax.tree_util.tree_unflatten(treedef, [batch(i, x) for i, x in enumerate(leaves)])
     return batched, [jax.tree_util.keystr(paths[i]) for i in numeric]
 
 
+#: the two engines (``simulate.ENGINES`` also holds "auto", which picks one of them)
+BOTH = ("fast", "reference")
+
+
 def _both_engines(batched):
     """Logs and final states of the batch on both engines: one program per engine."""
     return {eng: jax.jit(jax.vmap(lambda s, eng=eng: simulate.rollout(
-        s, return_state=True, engine=eng)))(batched) for eng in simulate.ENGINES}
+        s, return_state=True, engine=eng)))(batched) for eng in BOTH}
 
 
 #: the paper scenarios other than the leaf base, appended to its leaf batch
@@ -207,10 +210,10 @@ def rollouts(paper_leaves):
     runs, names = paper_leaves
     at = {"hybrid_external": 0, **{n: len(names) + 1 + k for k, n in enumerate(OTHER_PAPER)}}
     res = {name: {eng: jax.tree_util.tree_map(lambda x, j=j: x[j], runs[eng])
-                  for eng in simulate.ENGINES} for name, j in at.items()}
+                  for eng in BOTH} for name, j in at.items()}
     sc = _options_variant()
     res["options"] = {eng: simulate.rollout(sc, return_state=True, engine=eng)
-                      for eng in simulate.ENGINES}
+                      for eng in BOTH}
     return res
 
 
@@ -339,7 +342,7 @@ def test_every_scenario_leaf_moves_both_engines_the_same_way(leaves, request):
     second base switches every hardware model on (jaxbiman.hardware and the random
     disturbances), so their leaves are covered too."""
     runs, names = request.getfixturevalue(leaves)
-    run = {eng: runs[eng][0] for eng in simulate.ENGINES}  # the logs
+    run = {eng: runs[eng][0] for eng in BOTH}  # the logs
     idle = set()
     for j, name in enumerate(names, start=1):
         changed = False
