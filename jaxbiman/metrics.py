@@ -140,10 +140,10 @@ class Summary:
     @classmethod
     def dims(cls, name: str) -> tuple:
         """The dimensions that the metric ``name`` declares (:func:`metric`)."""
-        for f in dataclasses.fields(cls):
-            if f.name == name:
-                return f.metadata["dims"]
-        raise KeyError(f"Summary has no metric {name!r}")
+        field = cls.__dataclass_fields__.get(name)
+        if field is None:
+            raise KeyError(f"Summary has no metric {name!r}")
+        return field.metadata["dims"]
 
 
 def init(n: int, dtype=float) -> Accumulator:
