@@ -19,7 +19,7 @@ again replaces its own entry), and all of them rendered into ``gradient_routes.m
   compile time (LLVM's expensive passes off, backend optimisation level 0);
 * ``batched``: the batched fast engine's step: its thunks, the array elements they write and
   the operations inside its fusions, per batch element and step, in all and per stage
-  (``kernels.step.STAGES``, each a named scope in the compiled program), and the elements
+  (``step.STAGES``, each a named scope in the compiled program), and the elements
   its fusions read;
 * ``profile``: the batched fast engine's step on one device, one call traced by
   ``jax.profiler``: the thunks' run time per stage and kind, and how busy each of XLA:CPU's
@@ -56,7 +56,7 @@ from jaxbiman import simulate, sweep, tuning  # noqa: E402
 from jaxbiman.bench.config import QUICK  # noqa: E402
 from jaxbiman.bench.sections import ROBUST_PATHS, batch_subprocess  # noqa: E402
 from jaxbiman.bench.timing import compile_timed, cpu_model, memory, source  # noqa: E402
-from jaxbiman.kernels.step import STAGES  # noqa: E402
+from jaxbiman.step import STAGES  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 PUSH_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)}
@@ -207,7 +207,7 @@ def _written(comps: dict, name: str) -> int:
 
 
 def _stage_of(line: str) -> str:
-    """The fast step's stage (``kernels.step.STAGES``, a named scope) that an instruction
+    """The fast step's stage (``step.STAGES``, a named scope) that an instruction
     belongs to, from its ``op_name`` metadata; "rest" outside every stage (the loop's carry,
     the metrics)."""
     m = re.search(r'op_name="([^"]*)"', line)
@@ -574,7 +574,7 @@ def _tables(doc: dict) -> list:
                   f"{b['values_written_per_element_step']:,.0f} array elements per batch element "
                   "per step (their outputs, read back by the next thunks).", ""]
         if "by_stage" in b:
-            lines += ["| stage (`kernels.step.STAGES`) | thunks per step | elements written per "
+            lines += ["| stage (`step.STAGES`) | thunks per step | elements written per "
                       "batch element and step | elements read | fused operations |",
                       "|---|---|---|---|---|"]
             lines += [f"| {k} | {v['thunks']} | {v['values_per_element_step']:,.0f} | "

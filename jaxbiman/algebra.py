@@ -4,8 +4,8 @@ A model function (an adaptive law, the torque composition, the ball's forces, a 
 the metrics) is written once with Python's arithmetic operators and the functions below, and
 runs unchanged on
 
-* ``jnp`` arrays: the reference engine (:func:`jaxbiman.simulate.reference_step`); a vector is
-  an (n,) array, a matrix (n, m);
+* ``jnp`` arrays: the reference engine (:mod:`jaxbiman.arrays`); a vector is an (n,)
+  array, a matrix (n, m);
 * :class:`Vec`: the fast engine (:mod:`jaxbiman.kernels`); a vector is a tuple of scalar
   ``jnp`` values, a matrix a :class:`Vec` of row :class:`Vec` s. Under ``jax.vmap`` every
   operation is then elementwise on a (B,) array, which XLA fuses into long vectorised loops.
