@@ -1,20 +1,7 @@
-"""How long a user waits for the first result: compile latency, cold and warm.
-
-Each program in a fresh Python process under the default XLA options, twice: *cold* with an
-empty persistent compilation cache (``jb.use_compilation_cache`` on a new folder), then *warm*,
-a second fresh process on the same folder (what a notebook re-run or a resumed sweep meets).
-For each: tracing and lowering (``jax.jit(fn).lower``), XLA compile (``.compile()``: a load
-from the cache when warm), the first result (both, plus the first call), and the size of the
-program JAX hands XLA (StableHLO operations of the lowered module). Programs:
-
-* a reference rollout: ``jb.evaluate`` of the paper's hybrid scenario, 4,800 steps;
-* a fast sweep: ``vmap(evaluate)`` on the fast engine, B = 1,024 conditions x 200 steps;
-* the reference and the fast robust-tuning gradient: ``value_and_grad`` of the
-  ``RobustObjective`` over 19 log-gains, B = 8 push conditions x 500 steps;
-* the boundary tracer's tangent: ``jax.jvp`` of the failure margin of one reference rollout
-  (4,800 steps) along the vibration's amplitude, as ``jb.boundary`` runs it.
-
-Optionally the same on an earlier commit (a ``git worktree``), side by side in the one run.
+"""How long a user waits for the first result, cold and warm, on this checkout and optionally
+on an earlier commit (a ``git worktree``), side by side in one run: the programs and the
+readings of ``jaxbiman bench``'s compile-latency section (:mod:`jaxbiman.bench.latency`), run
+on each checkout's own package.
 
     python benchmarks/compile_latency.py [REV] [--only NAME ...] [--json F]
 
@@ -26,87 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import subprocess
 import sys
 import tempfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-SETUP = r"""
-import json, re, sys, time
-import jax
-import numpy as np
-jax.config.update("jax_enable_x64", True)
-import jaxbiman as jb
-from jaxbiman import simulate, sweep, tuning
-jb.use_compilation_cache(sys.argv[1])
-ROBUST = ["controller.kappa", "controller.margin", "controller.task.q_force",
-          "controller.task.q_stiffness"]
-
-def reference_rollout():
-    sc = jb.paper_scenario("hybrid_external")
-    return (lambda s: simulate.evaluate(s, engine="reference")), (sc,)
-
-def fast_sweep():
-    sc = jb.paper_scenario("hybrid_external", n_steps=200)
-    amps = np.linspace(0.0, 40.0, 1024)
-    batched, axes = sweep.batched_scenario(sc, {"vibration.amplitude": amps})
-    return jax.vmap(lambda s: simulate.evaluate(s, engine="fast"), in_axes=(axes,)), (batched,)
-
-def robust_gradient(engine):
-    sc = jb.paper_scenario("hybrid_external", n_steps=500)
-    train = jb.sample({"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 5.0)}, 8,
-                      seed=0)
-    obj = tuning.RobustObjective(sc, ROBUST, train, engine=engine)
-    return jax.value_and_grad(obj), (obj.theta0(),)
-
-def boundary_tangent():
-    sc = jb.paper_scenario("hybrid_external")
-    def margin(a):
-        return simulate.evaluate(sc.replace(vibration__amplitude=a), engine="reference").margin
-    a = jax.numpy.asarray(10.0)
-    return (lambda a: jax.jvp(margin, (a,), (jax.numpy.ones_like(a),))), (a,)
-
-PROGRAMS = {"reference rollout": reference_rollout, "fast sweep": fast_sweep,
-            "reference robust gradient": lambda: robust_gradient("reference"),
-            "fast robust gradient": lambda: robust_gradient("fast"),
-            "boundary tangent": boundary_tangent}
-fn, args = PROGRAMS[sys.argv[2]]()
-t0 = time.perf_counter()
-lowered = jax.jit(fn).lower(*args)
-t1 = time.perf_counter()
-compiled = lowered.compile()
-t2 = time.perf_counter()
-jax.block_until_ready(compiled(*args))
-t3 = time.perf_counter()
-ops = len(re.findall(r"\bstablehlo\.\w+", lowered.as_text()))
-print("JSON" + json.dumps({"trace_lower_s": t1 - t0, "compile_s": t2 - t1,
-                           "first_result_s": t3 - t0, "stablehlo_ops": ops}))
-"""
-
-PROGRAMS = ("reference rollout", "fast sweep", "reference robust gradient",
-            "fast robust gradient", "boundary tangent")
-
-
-def measure(path: pathlib.Path, program: str, cache: str) -> dict:
-    """One fresh process importing jaxbiman from ``path``: the program's readings."""
-    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS",
-                                                            "JAX_COMPILATION_CACHE_DIR")}
-    env["PYTHONPATH"] = str(path)
-    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    res = subprocess.run([sys.executable, "-c", SETUP, cache, program], capture_output=True,
-                         text=True, env=env, cwd=path)
-    for line in res.stdout.splitlines():
-        if line.startswith("JSON"):
-            return json.loads(line[4:])
-    raise RuntimeError((res.stderr.strip().splitlines() or ["failed"])[-1])
-
-
-def cold_and_warm(path: pathlib.Path, program: str) -> dict:
-    with tempfile.TemporaryDirectory(prefix="jaxbiman-latency-") as cache:
-        return {"cold": measure(path, program, cache), "warm": measure(path, program, cache)}
+sys.path.insert(0, str(ROOT))
+from jaxbiman.bench.latency import PROGRAMS, cold_and_warm  # noqa: E402
 
 
 def render(doc: dict) -> str:
@@ -151,7 +65,6 @@ def main(argv=None) -> None:
     ap.add_argument("--only", action="append", choices=PROGRAMS, help="measure only these")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "compile_latency.json"))
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(ROOT))
     from jaxbiman.bench import environment
 
     programs = args.only or list(PROGRAMS)
@@ -170,7 +83,7 @@ def main(argv=None) -> None:
         for program in programs:
             for label, path in trees:
                 print(f"{program}, {label} ...", flush=True)
-                doc["readings"][label][program] = cold_and_warm(path, program)
+                doc["readings"][label][program] = cold_and_warm(program, path)
                 print("  ", json.dumps(doc["readings"][label][program]), flush=True)
     finally:
         if worktree is not None:

@@ -25,9 +25,9 @@ import jax.numpy as jnp
 
 from . import linalg
 
-__all__ = ["Vec", "vec", "split", "merge", "dot", "outer", "column", "mv", "mtv", "diag",
-           "diagonal", "concat", "sum_last", "max_all", "apply", "maximum", "minimum", "where",
-           "zeros_like", "norm", "safe_sqrt"]
+__all__ = ["Vec", "vec", "split", "merge", "dot", "outer", "column", "mv", "mtv", "matmul",
+           "from_rows", "rotation_error", "diag", "diagonal", "concat", "sum_last", "max_all",
+           "apply", "maximum", "minimum", "where", "zeros_like", "norm", "safe_sqrt"]
 
 
 class Vec:
@@ -163,6 +163,34 @@ def mtv(A, x):
     if isinstance(A, Vec):
         return _leaf_sum([row * xi for row, xi in zip(A, x, strict=True)])
     return linalg.mtv(A, x)
+
+
+def matmul(A, B):
+    """A B: (n, k) x (k, m) -> (n, m) (a rotation composed with another, say)."""
+    if isinstance(A, Vec):
+        return Vec(Vec(_leaf_sum([A[i][k] * B[k][j] for k in range(len(B))])
+                       for j in range(len(B[0]))) for i in range(len(A)))
+    return A @ B
+
+
+def from_rows(rows, like):
+    """The matrix whose rows are ``rows`` (nested lists of scalars) in the layout of ``like``
+    (a matrix)."""
+    if isinstance(like, Vec):
+        return Vec(Vec(r) for r in rows)
+    return jnp.stack([jnp.stack(r) for r in rows])
+
+
+def rotation_error(R, R_ref):
+    """Rotation error (3,) rad of R relative to R_ref (rotations (3, 3), same frame): vee of
+    the skew part of R R_ref^T, the rotation vector for small errors, consistent with the
+    angular rows of the geometric Jacobian."""
+    if isinstance(R, Vec):
+        A = [[dot(R[r], R_ref[s]) for s in range(3)] for r in range(3)]  # R R_ref^T
+        return Vec((0.5 * (A[2][1] - A[1][2]), 0.5 * (A[0][2] - A[2][0]),
+                    0.5 * (A[1][0] - A[0][1])))
+    A = jnp.sum(R[:, None, :] * R_ref[None, :, :], axis=-1)  # R R_ref^T
+    return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
 
 
 def diag(v):

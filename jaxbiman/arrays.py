@@ -3,7 +3,7 @@
 Both arms' values are arrays with a leading axis 2 (left, right) and a per-arm computation is
 ``jax.vmap`` over it; the arm terms are :mod:`jaxbiman.robot`'s (one fused pass of link sums),
 the joint reference :func:`jaxbiman.trajectory.joint_reference_step`, the solves
-:mod:`jaxbiman.linalg`'s Cholesky, rotations (3, 3) matrices, and there are no fusion cuts.
+:mod:`jaxbiman.linalg`'s Cholesky, and there are no fusion cuts.
 The readable formulation, kept as the reference that the fast backend
 (:mod:`jaxbiman.kernels.backend`) equals.
 """
@@ -99,6 +99,3 @@ class Arrays:
     @staticmethod
     def solver(M):
         return lambda b: spd_solve(M, b)
-
-    rotation_error = staticmethod(robot.rotation_error)
-    compose = staticmethod(jnp.matmul)

@@ -611,13 +611,17 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="measure speed on this machine (vs Pinocchio and MuJoCo "
                                      "if installed)",
                        formatter_class=_HELP)
-    b.add_argument("--quick", action="store_true", help="small sizes, few repeats")
+    b.add_argument("--quick", action="store_true",
+                   help="a few minutes: small sizes, few repeats, not the long sections "
+                        "(robust, arms, mujoco; compile latency of the reference engine only)")
     b.add_argument("--json", default=None, metavar="FILE",
                    help="also write results as JSON (default: no file)")
-    b.add_argument("--section", action="append", default=None, choices=[
-        "rollout", "batch", "gradient", "dynamics", "pinocchio", "robust", "arms",
-        "mujoco"],
-        help="run only this section (repeatable; default: all)")
+    from .bench import SECTIONS
+
+    b.add_argument("--section", action="append", default=None,
+                   choices=[name for name, _ in SECTIONS],
+                   help="run only this section (repeatable; default: all, or with --quick the "
+                        "quick mode's)")
     b.set_defaults(func=_bench, parser=b)
     return p
 

@@ -17,9 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import robot
 from .adaptation import AdaptiveLaw, Law
-from .algebra import concat, mtv, mv
+from .algebra import concat, matmul, mtv, mv, rotation_error
 from .fields import choice, param, part
 
 __all__ = [
@@ -141,40 +140,38 @@ def init(ctrl: Controller, n: int, dtype=float) -> ControllerState:
     return ControllerState(ctrl.task.init(6, dtype), ctrl.joint.init(n, dtype))
 
 
-def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref,
-           rotation_error=robot.rotation_error) -> Errors:
+def errors(kappa, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref) -> Errors:
     """Joint errors, eq. (16), and task errors, eq. (19).
 
     x, x_ref (3,) m; R, R_ref (3, 3); xd, xd_ref (6,) [m/s; rad/s]: actual and reference.
-    ``rotation_error(R, R_ref)`` (3,) is the engine's (rotations in its layout).
     """
     e = q - q_ref  # eq. (16)
     ed = qd - qd_ref
-    e_x = pose_error(x, R, x_ref, R_ref, rotation_error)
+    e_x = pose_error(x, R, x_ref, R_ref)
     ed_x = xd - xd_ref
     return Errors(e, ed, ed + kappa * e, e_x, ed_x, ed_x + kappa * e_x)
 
 
-def pose_error(x, R, x_ref, R_ref, rotation_error=robot.rotation_error):
+def pose_error(x, R, x_ref, R_ref):
     """The task error e_x (6,) [m; rad] of eq. (19) of a hand at (x, R) against (x*, R*):
     orientation as the rotation error, consistent with the geometric Jacobian (PAPER_NOTES 8)
     rather than roll-pitch-yaw differences."""
     return concat(x - x_ref, rotation_error(R, R_ref))  # eq. (19)
 
 
-def hand_references(ctrl: Controller, x_ref, xd_ref, R_ref, x, xd, R, x0, R_rel, compose):
+def hand_references(ctrl: Controller, x_ref, xd_ref, R_ref, x, xd, R, x0, R_rel):
     """Task references (x*, xd*, R*) of the (left, right) hands, eq. (13).
 
     x_ref, xd_ref, R_ref: the planned references per hand (index 0 left, 1 right); x, xd, R:
-    the measured hands; x0: the hands' start positions; R_rel = R0_L^T R0_R;
-    ``compose(A, B)`` = A B for rotations in the engine's layout. ``'planned'``: the planned
-    references; ``'measured'`` (leader-follower): the right hand keeps its start offset and
-    relative orientation to the measured left hand and takes its twist. Returns three pairs.
+    the measured hands; x0: the hands' start positions; R_rel = R0_L^T R0_R. ``'planned'``:
+    the planned references; ``'measured'`` (leader-follower): the right hand keeps its start
+    offset and relative orientation to the measured left hand and takes its twist. Returns
+    three pairs.
     """
     if ctrl.right_reference == "planned":
         return (x_ref[0], x_ref[1]), (xd_ref[0], xd_ref[1]), (R_ref[0], R_ref[1])
     return ((x_ref[0], x[0] + (x0[1] - x0[0])), (xd_ref[0], xd[0]),
-            (R_ref[0], compose(R[0], R_rel)))
+            (R_ref[0], matmul(R[0], R_rel)))
 
 
 def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_ref, gravity,

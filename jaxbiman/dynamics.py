@@ -11,7 +11,7 @@ from __future__ import annotations
 from .algebra import mtv
 from .payload import BallState, hand_forces
 
-__all__ = ["hand_wrenches", "joint_acceleration", "euler", "ball_euler"]
+__all__ = ["hand_wrenches", "joint_torque", "euler", "ball_euler"]
 
 
 def hand_wrenches(ball, vibration, state: BallState, x, v, axis, t):
@@ -24,16 +24,16 @@ def hand_wrenches(ball, vibration, state: BallState, x, v, axis, t):
     return (f_left + vib_left, f_right + vib_right), accel
 
 
-def joint_acceleration(push, t, jacobian, J, f_hand, tau_u, coriolis, gravity, friction,
-                       solve):
-    """qdd (n,) of one arm from eq. (6): M qdd = tau_u + J^T F + tau_ext - C qd - G - friction.
+def joint_torque(push, t, jacobian, J, f_hand, tau_u, coriolis, gravity, friction):
+    """The net joint torque (n,) N m of one arm that its mass matrix accelerates, eq. (6):
+    M qdd = tau_u + J^T F + tau_ext - C qd - G - friction (the engine solves for qdd).
 
     J (6, n) the world-frame end-effector Jacobian; ``jacobian(link)`` the push's point's
     (see :class:`~jaxbiman.disturbance.ArmDisturbance`); f_hand (3,) N the object's force on
-    the hand; ``solve(rhs)`` = M^-1 rhs."""
+    the hand."""
     tau_hand = mtv(J[:3], f_hand)  # J^T F
     tau_ext = push.torque(t, jacobian)  # eq. (30)
-    return solve(tau_u + tau_hand + tau_ext - coriolis - gravity - friction)  # eq. (6)
+    return tau_u + tau_hand + tau_ext - coriolis - gravity - friction  # eq. (6)
 
 
 def euler(q, qd, qdd, h):

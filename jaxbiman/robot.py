@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .algebra import rotation_error
 from .linalg import dot as _dot
 from .linalg import mtv as _mtv
 from .linalg import mv as _mv
@@ -453,16 +454,6 @@ def _velocity_product(links: _Links, w):
     force = links.mass[:, None] * acc
     moment = _mv(links.inertia, alpha) + jnp.cross(omega, _mv(links.inertia, omega))
     return jnp.sum(_dot(links.jv, force[:, None, :]) + _dot(links.jw, moment[:, None, :]), 0)
-
-
-def rotation_error(R, R_ref) -> jax.Array:
-    """Rotation error (3,) rad of R relative to R_ref (both (3, 3), same frame).
-
-    vee of the skew part of R R_ref^T: the rotation vector for small errors, consistent with
-    the angular rows of the geometric Jacobian.
-    """
-    A = jnp.sum(R[:, None, :] * R_ref[None, :, :], axis=-1)  # R R_ref^T
-    return 0.5 * jnp.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
 
 
 def _jacobian_rate_times(z, o, p, w):

@@ -73,7 +73,8 @@ class Backend(Protocol):
         """One arm's joint reference step, eqs. (11)-(12): ``(q_pred_next, JointReference)``."""
 
     def kinematics(self, arm, q) -> Kinematics:
-        """One arm's :class:`Kinematics` at q (n,) rad."""
+        """One arm's :class:`Kinematics` at q (n,) rad (rotations (3, 3) by rows, as
+        :mod:`jaxbiman.algebra` reads them)."""
 
     def hand(self, arm, q):
         """One arm's hand ``(x, R)`` in its base frame at q (forward kinematics only)."""
@@ -93,11 +94,6 @@ class Backend(Protocol):
     def solver(self, M):
         """``b -> M^-1 b`` for one arm's SPD mass matrix."""
 
-    def rotation_error(self, R, R_ref):
-        """vee of the skew part of R R_ref^T (3,)."""
-
-    def compose(self, A, B):
-        """The rotation A B."""
 
 
 class Prepared(NamedTuple):
@@ -244,9 +240,9 @@ def task_errors(be: Backend, p: Prepared, q, qd, ref: Reference, sensed: Sensed)
     arms, eqs. (16), (19) (``control.errors``), at the measured (q, qd). Returns (errors,
     x_ref, xd_ref, R_ref), per arm."""
     refs = control.hand_references(p.controller, ref.x, ref.xd, ref.R, sensed.x, sensed.xd,
-                                   sensed.R, p.x0, p.R_rel, be.compose)
+                                   sensed.R, p.x0, p.R_rel)
     x_ref, xd_ref, R_ref = (be.pair(*r) for r in refs)
-    err = be.each(lambda *arm: control.errors(p.controller.kappa, *arm, be.rotation_error),
+    err = be.each(lambda *arm: control.errors(p.controller.kappa, *arm),
                   q, qd, ref.joint.q, ref.joint.qd, sensed.x, sensed.R, sensed.xd, x_ref,
                   R_ref, xd_ref)
     return err, x_ref, xd_ref, R_ref
@@ -262,7 +258,7 @@ def true_errors(be: Backend, p: Prepared, state: SimState, sensed: Sensed, err, 
     def arm(arm, base, q, x_ref, R_ref):
         x, R = be.hand(arm, q)
         x = base + x
-        return control.pose_error(x, R, x_ref, R_ref, be.rotation_error), x
+        return control.pose_error(x, R, x_ref, R_ref), x
 
     e_x, x = be.each(arm, p.arms, p.bases, state.q, x_ref, R_ref)
     return e_x, norm(x[1] - x[0])
@@ -307,8 +303,9 @@ def _physics_step(be: Backend, p: Prepared, q, qd, ball, tau_u, t, h, kin=None,
         if c_qd is None:
             c_qd = be.velocity_product(kin, qd)
         jacobian = lambda link: kin.J if link is None else be.point_jacobian(kin, link)
-        qdd = dynamics.joint_acceleration(p.push, t, jacobian, kin.J, f, tau, c_qd, kin.G,
-                                          be.friction(arm, qd), be.solver(kin.M))
+        torque = dynamics.joint_torque(p.push, t, jacobian, kin.J, f, tau, c_qd, kin.G,
+                                       be.friction(arm, qd))
+        qdd = be.solver(kin.M)(torque)  # eq. (6)
         return dynamics.euler(q, qd, qdd, h)
 
     q_new, qd_new = be.each(arm, p.arms, kin, q, qd, f_hand, tau_u, coriolis)

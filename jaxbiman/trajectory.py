@@ -18,9 +18,9 @@ import jax
 import jax.numpy as jnp
 
 from . import robot
-from .algebra import dot
+from .algebra import dot, from_rows, mtv, mv
 from .fields import choice, param
-from .linalg import cho_solve, cholesky, mtv
+from .linalg import cho_solve, cholesky
 
 __all__ = [
     "MinimumJerk",
@@ -122,7 +122,7 @@ def jacobian_rate(J, qd):
     return [[cols[i][r] for i in range(n)] for r in range(6)]
 
 
-def redundant_solvers(J, gram_factor, redundancy: Redundancy, mtv_, mv_, matrix):
+def redundant_solvers(J, gram_factor, redundancy: Redundancy):
     """``(solve, rates)`` of :class:`Redundancy` for an arm with n > 6, in either engine's
     algebra: ``solve(x) = J# x`` (6,) -> (n,), and ``rates(xd, xdd, e)`` -> ``(qd*, qdd*)``
     (n,) for the task rates xd, xdd (6,) and the posture gap e = q0 - q* (n,) rad.
@@ -139,29 +139,28 @@ def redundant_solvers(J, gram_factor, redundancy: Redundancy, mtv_, mv_, matrix)
     Args:
         J: (6, n) Jacobian at q* (a Vec of rows or a (6, n) array).
         gram_factor: ``A -> (b -> A^-1 b)`` for the (6, 6) SPD ``A`` given as nested lists:
-            factorises A once, and the returned solver is used for every solve of the step.
-        mtv_, mv_: J^T x and J x in the engine's algebra.
-        matrix: nested lists of rows -> the engine's matrix (for Jdot).
+            factorises A once, and the returned solver is used for every solve of the step
+            (the engine's, with its fusion cuts).
     """
     gram0 = [[dot(J[r], J[c]) for c in range(6)] for r in range(6)]
     lam2 = redundancy.damping**2
     task_inv = gram_factor([[g + lam2 if r == c else g for c, g in enumerate(row)]
                             for r, row in enumerate(gram0)])  # (J J^T + lambda^2 I)^-1
     null_inv = gram_factor(gram0)  # (J J^T)^-1, for the exact projector N
-    solve = lambda x: mtv_(J, task_inv(x))  # J# x
+    solve = lambda x: mtv(J, task_inv(x))  # J# x
     k = redundancy.gain
 
     def rates(xd, xdd, e):
         y = task_inv(xd)
-        task = mtv_(J, y)
-        w = null_inv(mv_(J, e))
-        null = k * (e - mtv_(J, w))  # N gain e
+        task = mtv(J, y)
+        w = null_inv(mv(J, e))
+        null = k * (e - mtv(J, w))  # N gain e
         qd = task + null
-        Jdot = matrix(jacobian_rate(J, qd))
-        u = qd + mtv_(Jdot, w)
-        Jdot_y = mtv_(Jdot, y)
-        task_rate = Jdot_y + solve(xdd - mv_(Jdot, task) - mv_(J, Jdot_y))
-        null_rate = mtv_(J, null_inv(k * mv_(J, u) - mv_(Jdot, null))) - k * u
+        Jdot = from_rows(jacobian_rate(J, qd), J)
+        u = qd + mtv(Jdot, w)
+        Jdot_y = mtv(Jdot, y)
+        task_rate = Jdot_y + solve(xdd - mv(Jdot, task) - mv(J, Jdot_y))
+        null_rate = mtv(J, null_inv(k * mv(J, u) - mv(Jdot, null))) - k * u
         return qd, task_rate + null_rate
 
     return solve, rates
@@ -260,8 +259,7 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
             return lambda b: cho_solve(factor, b)
 
         solve, rates = redundant_solvers(J, gram_factor, Redundancy() if redundancy is None
-                                         else redundancy, mtv, lambda A, x: A @ x,
-                                         lambda rows: jnp.stack([jnp.stack(r) for r in rows]))
+                                         else redundancy)
         null = (rates, q_pred if posture is None else posture)
     return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),
                           pose_err, jnp.concatenate([Rb.T @ v, zeros]),

@@ -102,3 +102,24 @@ def test_environment_names_the_commit_measured_and_whether_it_was_dirty(tmp_path
     copy.mkdir(parents=True)
     monkeypatch.setattr(timing, "__file__", str(copy / "timing.py"))
     assert timing.source() == {"commit": None, "dirty": None}
+
+
+def test_compile_section_renders_its_readings_and_refuses_an_unknown_program():
+    """Section 9's table: one row per program with its size and both waits, an error row for
+    a program that failed; a program it does not know is refused by name."""
+    from jaxbiman.bench import latency
+
+    with pytest.raises(ValueError, match="unknown program 'nope'"):
+        latency.measure("nope", "unused")
+    cold = {"trace_lower_s": 0.6, "compile_s": 4.9, "first_result_s": 5.7, "stablehlo_ops": 4706}
+    warm = {"trace_lower_s": 0.7, "compile_s": 0.3, "first_result_s": 1.1, "stablehlo_ops": 4706}
+    section = {"programs": ["reference rollout", "fast sweep"],
+               "readings": {"reference rollout": {"cold": cold, "warm": warm},
+                            "fast sweep": {"error": "MemoryError"}}}
+    text = bench.format_table({"mode": "quick", "environment": bench.environment(),
+                               "compile": section})
+    row = next(line for line in text.splitlines() if line.startswith("| reference rollout"))
+    assert all(s in row for s in ("4,706", "4.9 s", "5.7 s", "0.3 s", "1.1 s")), row
+    assert "| fast sweep" in text and "MemoryError" in text
+    assert set(bench.QUICK.sections) >= {"rollout", "batch", "compile"}
+    assert not set(bench.QUICK.sections) & {"robust", "arms", "mujoco"}

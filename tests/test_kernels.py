@@ -70,7 +70,6 @@ def fast_terms():
                                                                  tuples.split(w))],
             jdot_w=tuples.merge(K.jacobian_rate_times(ch, tuples.split(w))),
             friction=tuples.merge(K.friction(k, tuples.split(qd))),
-            rot_err=tuples.merge(K.rotation_error(ch.rotations[-1], ch.rotations[3])),
         )
 
     return terms
@@ -90,8 +89,7 @@ def reference_terms(arm, q, qd, w):
         christoffel_w=robot.coriolis_matrix(arm, q, w) @ w,
         christoffel_qd_w=robot.coriolis_matrix(arm, q, qd) @ w,
         coriolis_times=ref.coriolis_times(qd, w),
-        jdot_w=robot.jacobian_rate_times(frames, w), friction=robot.friction_torque(arm, qd),
-        rot_err=robot.rotation_error(frames[-1, :3, :3], frames[3, :3, :3]))
+        jdot_w=robot.jacobian_rate_times(frames, w), friction=robot.friction_torque(arm, qd))
 
 
 def test_arm_kernels_equal_the_reference(arm, fast_terms):
@@ -99,7 +97,7 @@ def test_arm_kernels_equal_the_reference(arm, fast_terms):
         q, qd, w = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(w)
         f, r = fast_terms(arm, q, qd, w), reference_terms(arm, q, qd, w)
         for key in ("rotations", "origins", "jacobian", "elbow_jacobian", "mass", "gravity",
-                    "h_qd", "jdot_w", "friction", "rot_err"):
+                    "h_qd", "jdot_w", "friction"):
             assert rel(f[key], r[key]) < RTOL, key
         # C(q, w) w by RNEA against the reference's closed form and the autodiff Christoffel C
         assert rel(f["h_w"], r["christoffel_w"]) < 1e-11
@@ -123,19 +121,17 @@ def test_small_solves_equal_numpy():
 
 
 def test_control_errors_give_the_same_numbers_in_both_layouts():
-    """control.errors is the one definition: on arrays and on the kernels' Vec layout (with
-    their rotation error) it gives the same numbers."""
+    """control.errors is the one definition: on arrays and on the fast engine's Vec layout
+    (rotations by rows, algebra.rotation_error's two branches) it gives the same numbers."""
     rng = np.random.default_rng(5)
     v = [jnp.asarray(rng.normal(size=s)) for s in [(6,), (6,), (6,), (6,), (3,), (6,), (3,),
                                                    (6,)]]
     R, R_ref = (jnp.asarray(np.linalg.qr(rng.normal(size=(3, 3)))[0]) for _ in range(2))
     q, qd, q_ref, qd_ref, x, xd, x_ref, xd_ref = v
     ref = control.errors(20.0, q, qd, q_ref, qd_ref, x, R, xd, x_ref, R_ref, xd_ref)
-    cols = lambda M: tuple(split(M[:, i]) for i in range(3))
     s = split
-    fast = control.errors(20.0, s(q), s(qd), s(q_ref), s(qd_ref), s(x), cols(R), s(xd),
-                          s(x_ref), cols(R_ref), s(xd_ref),
-                          rotation_error=lambda a, b: split(merge(K.rotation_error(a, b))))
+    fast = control.errors(20.0, s(q), s(qd), s(q_ref), s(qd_ref), s(x), s(R), s(xd),
+                          s(x_ref), s(R_ref), s(xd_ref))
     for name in ref._fields:
         assert rel(merge(getattr(fast, name)), getattr(ref, name)) < RTOL, name
 

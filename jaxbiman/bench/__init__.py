@@ -23,13 +23,18 @@ Sections (each timed after a warm-up, median of several repeats, ``jax.block_unt
    fast engine and one rollout, with the ratios (MuJoCo's rows are physics only);
 5. Pinocchio side by side: one PUMA 560 under computed-torque control, semi-implicit Euler at
    1 ms for 4800 steps, as a Python loop over Pinocchio and as a jitted ``lax.scan`` over
-   jaxbiman; the Pinocchio model is built from the same DH rows and checked first.
+   jaxbiman; the Pinocchio model is built from the same DH rows and checked first;
+9. compile latency (:mod:`.latency`): the wait for a first result of a reference rollout, a
+   fast sweep, the robust gradient on both engines and the boundary tracer's tangent, each in
+   fresh processes cold (empty persistent cache) and warm, trace + lower and XLA compile apart,
+   with the program's size.
 
 ``run_bench`` returns every number as a JSON-able dict; ``format_table`` renders it.
 
-The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (the eight
-sections), ``computed_torque`` (section 5's job on jaxbiman), ``pin_adapter`` (the Pinocchio
-side), ``mujoco_adapter`` (the MuJoCo side) and ``tables`` (Markdown).
+The package: ``config`` (sizes), ``timing`` (the timing kit), ``sections`` (sections
+1-8), ``computed_torque`` (section 5's job on jaxbiman), ``pin_adapter`` (the Pinocchio
+side), ``mujoco_adapter`` (the MuJoCo side), ``latency`` (section 9) and ``tables``
+(Markdown).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ import numpy as np
 
 from .computed_torque import ct_job_jax, ct_reference
 from .config import FULL, PIN_MISSING, QUICK, Config
+from .latency import bench_compile
 from .pin_adapter import build_pinocchio_model, check_pinocchio_model, ct_job_pinocchio
 from .sections import (
     batch_rows,
@@ -59,6 +65,7 @@ from .tables import format_table
 from .timing import environment
 
 __all__ = [
+    "SECTIONS",
     "run_bench",
     "format_table",
     "environment",
@@ -76,31 +83,35 @@ __all__ = [
 
 
 SECTIONS = (
-    ("rollout", "1/8 one paper rollout (hybrid_external, two arms)"),
-    ("batch", "2/8 batched throughput (vmap over vibration amplitude)"),
-    ("gradient", "3/8 gradient through the rollout"),
-    ("dynamics", "4/8 dynamics per call"),
-    ("pinocchio", "5/8 one-arm computed-torque job: Pinocchio vs jaxbiman"),
-    ("robust", "6/8 one robust tuning update (batched value_and_grad)"),
-    ("arms", "7/8 batched throughput on each shipped arm (PUMA 560, UR5, Panda)"),
-    ("mujoco", "8/8 MuJoCo side by side (mujoco.rollout, its step loop) vs jaxbiman"),
+    ("rollout", "1/9 one paper rollout (hybrid_external, two arms)"),
+    ("batch", "2/9 batched throughput (vmap over vibration amplitude)"),
+    ("gradient", "3/9 gradient through the rollout"),
+    ("dynamics", "4/9 dynamics per call"),
+    ("pinocchio", "5/9 one-arm computed-torque job: Pinocchio vs jaxbiman"),
+    ("robust", "6/9 one robust tuning update (batched value_and_grad)"),
+    ("arms", "7/9 batched throughput on each shipped arm (PUMA 560, UR5, Panda)"),
+    ("mujoco", "8/9 MuJoCo side by side (mujoco.rollout, its step loop) vs jaxbiman"),
+    ("compile", "9/9 compile latency: the wait for a first result, cold and warm"),
 )
 
 
 def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
               sections=None) -> dict:
-    """Run the sections (all, or those named in ``sections``: rollout, batch, gradient,
-    dynamics, pinocchio, robust, arms, mujoco) and return the results (also written to
-    ``json_path``).
+    """Run the sections (those of the mode, or those named in ``sections``: rollout, batch,
+    gradient, dynamics, pinocchio, robust, arms, mujoco, compile) and return the results (also
+    written to ``json_path``).
 
-    ``quick`` uses fewer repeats, smaller batches and shorter horizons for the batch and
-    gradient sections; ``progress(msg)`` is called before each section.
+    ``quick`` (:data:`QUICK`) runs a few minutes: fewer repeats, smaller batches, shorter
+    horizons, and not the long sections (the robust update, the shipped arms, MuJoCo, the fast
+    engine's compile latency); the full bench (:data:`FULL`) runs them all. ``progress(msg)``
+    is called before each section.
     """
     names = [k for k, _ in SECTIONS]
     unknown = sorted(set(sections or ()) - set(names))
     if unknown:
         raise ValueError(f"bench: unknown section(s) {unknown}; allowed {names}")
     cfg = QUICK if quick else FULL
+    sections = sections or cfg.sections
     results = {"mode": "quick" if quick else "full", "environment": environment(),
                "config": dataclasses.asdict(cfg)}
     runners = {
@@ -112,6 +123,7 @@ def run_bench(quick: bool = False, json_path: str | None = None, progress=print,
         "robust": lambda: bench_robust_update(cfg, progress),
         "arms": lambda: bench_arms(cfg, progress),
         "mujoco": lambda: bench_mujoco(cfg, progress),
+        "compile": lambda: bench_compile(cfg, progress),
     }
     t0 = time.perf_counter()
     for key, title in SECTIONS:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from .latency import PROGRAMS, QUICK_PROGRAMS
+
 __all__ = ["Config", "QUICK", "FULL", "PIN_MISSING", "MUJOCO_MISSING", "CT_GAINS",
            "CT_DISPLACEMENT", "CT_DURATION", "CT_DT"]
 
@@ -38,12 +40,23 @@ class Config:
     arm_batch: int = 1024  # batch of section 7 (the shipped arms side by side)
     mujoco_batch: int = 1024  # batch of section 8 (MuJoCo side by side)
     mujoco_steps: int = 1000  # physics steps per rollout in section 8
+    sections: tuple | None = None  # the sections this mode runs (None: all of them)
+    rollout_fast: bool = True  # section 1 also times one fast-engine rollout
+    batch_devices: bool = True  # section 2 also runs a batch on every core (a subprocess)
+    batched_grad_engines: tuple = ("reference", "fast")  # section 3's batched gradients
+    latency_programs: tuple = PROGRAMS  # section 9's programs (bench.latency)
 
 
-QUICK = Config(repeats=2, budget_s=5.0, batch_sizes=(1, 256), batch_steps=100,
+#: a few minutes: one figure of each kind, no section that compiles the fast engine's gradient
+#: or one program per arm (robust, arms, mujoco), and only the reference engine's compile
+#: latency.
+QUICK = Config(repeats=2, budget_s=5.0, batch_sizes=(256,), batch_steps=100,
                  grad_steps=500, dyn_batch=4096, dyn_scan=200, pin_repeats=2,
                  reference_sizes=(256,), multi_sizes=(256,), grad_batch=8, arm_batch=64,
-                 mujoco_batch=64, mujoco_steps=200)
+                 mujoco_batch=64, mujoco_steps=200,
+                 sections=("rollout", "batch", "gradient", "dynamics", "pinocchio", "compile"),
+                 rollout_fast=False, batch_devices=False, batched_grad_engines=("reference",),
+                 latency_programs=QUICK_PROGRAMS)
 FULL = Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
 

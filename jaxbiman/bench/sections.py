@@ -46,7 +46,7 @@ def bench_rollout(cfg: Config) -> dict:
     paths = (("evaluate", partial(simulate.evaluate, engine="reference")),
              ("rollout", partial(simulate.rollout, engine="reference")),
              ("evaluate_fast", partial(simulate.evaluate, engine="fast")))
-    for name, path in paths:
+    for name, path in paths if cfg.rollout_fast else paths[:2]:
         fn = jax.jit(path)
         compiled, compile_s = compile_timed(fn, sc)
         t = timeit(compiled, sc, repeats=cfg.repeats, budget_s=cfg.budget_s)
@@ -132,7 +132,7 @@ def bench_batch(cfg: Config, progress) -> dict:
     rows += batch_rows(cfg.reference_sizes, cfg.batch_steps, "reference", repeats=cfg.repeats,
                        budget_s=cfg.budget_s)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    for dtype in ("float64", "float32"):
+    for dtype in ("float64", "float32") if cfg.batch_devices else ():
         progress(f"  fast engine, {dtype}, {cores} devices (one per core)")
         rows += batch_subprocess(cores, cfg.multi_sizes, cfg.batch_steps, "fast", dtype, cfg)
     return {"horizon_steps": cfg.batch_steps, "vary": "vibration.amplitude in [0, 20] N",
@@ -202,7 +202,7 @@ def bench_batched_grad(cfg: Config, progress) -> list:
         sc, {"vibration.amplitude": np.linspace(0.0, 20.0, cfg.grad_batch)})
     qs = jnp.asarray(sc.controller.task.q_stiffness)
     rows = []
-    for engine in ("reference", "fast"):
+    for engine in cfg.batched_grad_engines:
         ev = jax.vmap(partial(simulate.evaluate, engine=engine, checkpoint=True),
                       in_axes=(in_axes,))
         loss = lambda q, b, ev=ev: jnp.mean(
@@ -217,9 +217,10 @@ def bench_batched_grad(cfg: Config, progress) -> list:
                 row["gradient"] = np.asarray(compiled(qs, batched)).tolist()
         row["ratio_to_forward"] = row["grad"]["median_s"] / row["forward"]["median_s"]
         rows.append(row)
-    g_ref, g_fast = (np.asarray(r["gradient"]) for r in rows)
-    rows[1]["max_rel_diff_to_reference"] = float(np.max(np.abs(g_fast - g_ref))
-                                                 / max(np.max(np.abs(g_ref)), 1e-300))
+    if len(rows) == 2:
+        g_ref, g_fast = (np.asarray(r["gradient"]) for r in rows)
+        rows[1]["max_rel_diff_to_reference"] = float(np.max(np.abs(g_fast - g_ref))
+                                                     / max(np.max(np.abs(g_ref)), 1e-300))
     return rows
 
 

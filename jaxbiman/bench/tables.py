@@ -201,6 +201,26 @@ def format_table(results: dict) -> str:
             + ". MuJoCo's step is physics only (two arms under open-loop torques, no "
             "controller, no ball, no metrics); jaxbiman's rows run the whole paper scenario "
             "(adaptive controller, ball, disturbances, failure checks, streamed metrics).")
+    c = results.get("compile")
+    if c:
+        out += ["", "### 9. Compile latency: the wait for a first result (fresh processes)", "",
+                "Cold: an empty persistent compilation cache; warm: a second process on that "
+                "cache (XLA's compile is then a load). First result = trace and lower + "
+                "compile + the first call. The programs: `jaxbiman.bench.latency`.", ""]
+        rows = []
+        for name in c["programs"]:
+            r = c["readings"][name]
+            if "error" in r:
+                rows.append([name, "-", "-", "-", "-", "-", "-", r["error"]])
+                continue
+            cold, warm = r["cold"], r["warm"]
+            rows.append([name, _n(cold["stablehlo_ops"]), _s(cold["trace_lower_s"]),
+                         _s(cold["compile_s"]), _s(cold["first_result_s"]),
+                         _s(warm["trace_lower_s"]), _s(warm["compile_s"]),
+                         _s(warm["first_result_s"])])
+        out.append(table(["program", "StableHLO ops", "cold: trace + lower", "cold: compile",
+                          "cold: first result", "warm: trace + lower", "warm: load",
+                          "warm: first result"], rows))
     out.append(f"\nTotal bench time {results.get('total_s', 0):.0f} s.")
     return "\n".join(out)
 

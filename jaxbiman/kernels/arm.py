@@ -20,7 +20,6 @@ kernel                     equals (reference in :mod:`jaxbiman.robot`)
 :func:`velocity_products`  ``velocity_product`` and ``coriolis_times``: C(q, a) a, C(q, a) b
 :func:`jacobian_rate_times`  ``jacobian_rate_times``: Jdot(q, w) w
 :func:`friction`           ``friction_torque``
-:func:`rotation_error`     ``rotation_error``
 =========================  ==================================================================
 """
 
@@ -35,7 +34,7 @@ from .tuples import add, cross, dot, identity, rot, scale, split, sub
 __all__ = ["ArmConstants", "Chain", "Links", "constants", "chain", "ee_jacobian",
            "point_jacobian", "link_inertias", "mass_and_gravity", "velocity_product",
            "velocity_products",
-           "jacobian_rate_times", "friction", "rotation_error"]
+           "jacobian_rate_times", "friction"]
 
 
 class ArmConstants(NamedTuple):
@@ -299,10 +298,3 @@ def friction(k: ArmConstants, qd):
         out.append(k.gear[i] ** 2 * k.viscous[i] * qd[i] + jnp.abs(k.gear[i]) * coulomb)
     return tuple(out)
 
-
-def rotation_error(R, R_ref):
-    """vee of the skew part of R R_ref^T (3,), both given by columns; equals
-    ``robot.rotation_error``."""
-    # A[r][s] = sum_c R[c][r] R_ref[c][s]
-    A = lambda r, s: R[0][r] * R_ref[0][s] + R[1][r] * R_ref[1][s] + R[2][r] * R_ref[2][s]
-    return (0.5 * (A(2, 1) - A(1, 2)), 0.5 * (A(0, 2) - A(2, 0)), 0.5 * (A(1, 0) - A(0, 1)))

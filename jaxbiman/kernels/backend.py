@@ -3,8 +3,8 @@
 Every small vector and matrix is a :class:`~jaxbiman.algebra.Vec` of scalar ``jnp`` values, the
 two arms are unrolled (a per-arm value is a pytree whose first ``Vec`` on every path holds the
 two arms), the arm terms are :mod:`.arm`'s O(n) recursions (an independent algorithm, tested
-equal to :mod:`jaxbiman.robot`), the solves :mod:`.tuples`' Cholesky, rotations Vecs of their
-columns, and each stage's values pass through the fusion cuts of :mod:`.xla`. Equals the
+equal to :mod:`jaxbiman.robot`), the solves :mod:`.tuples`' Cholesky, and each stage's values
+pass through the fusion cuts of :mod:`.xla`. Equals the
 reference backend, :mod:`jaxbiman.arrays`.
 
 The layout's converters at the engine's boundary: :func:`prepare` (the reference's constants
@@ -17,10 +17,10 @@ import jax
 import jax.numpy as jnp
 
 from .. import trajectory
-from ..algebra import Vec, concat, merge, mtv, mv, split, vec
+from ..algebra import Vec, concat, merge, mtv, rotation_error, split, vec
 from ..step import Kinematics, Prepared
 from . import arm as K
-from .tuples import cho_solve, cholesky, dot, rot
+from .tuples import cho_solve, cholesky, dot
 from .xla import cut
 
 __all__ = ["PAIR", "Tuples", "prepare", "to_state", "split_tree", "merge_tree"]
@@ -52,11 +52,6 @@ def to_state(state):
                           hardware=_per_arm(state.hardware))
 
 
-def _cols(R):
-    """A rotation (3, 3) array as its three columns (the layout of :mod:`.arm`)."""
-    return tuple(split(jnp.asarray(R)[:, i]) for i in range(3))
-
-
 def prepare(a: Prepared) -> Prepared:
     """The reference backend's constants ``a`` (``arrays.prepare``) in this layout; floating
     leaves take the rollout's dtype, integers (a seed) stay integers. The scenario's models
@@ -69,7 +64,7 @@ def prepare(a: Prepared) -> Prepared:
                for i in PAIR)
     return a._replace(
         arms=arms, bases=split(a.bases), p0=split(a.p0), x0=split(a.x0),
-        R0=Vec(vec(_cols(a.R0[i])) for i in PAIR), R_rel=vec(_cols(a.R_rel)), axis=split(a.axis),
+        R0=split(a.R0), R_rel=split(a.R_rel), axis=split(a.axis),
         posture=split(a.posture.astype(dtype)), dt=jnp.asarray(a.dt).astype(dtype),
         controller=lay(a.controller), ball=lay(a.ball), vibration=lay(a.vibration),
         push=lay(a.push), limits=lay(a.limits), trajectory=lay(a.trajectory),
@@ -79,6 +74,12 @@ def prepare(a: Prepared) -> Prepared:
 def _rows(J):
     """Jacobian columns (v_j, omega_j) of :mod:`.arm` -> a (6, n) Vec matrix (no arithmetic)."""
     return Vec(Vec(col[r // 3][r % 3] for col in J) for r in range(6))
+
+
+def _rotation(columns):
+    """A rotation of :mod:`.arm` (its three columns) -> a (3, 3) Vec matrix of rows (no
+    arithmetic)."""
+    return Vec(Vec(col[r] for col in columns) for r in range(3))
 
 
 class Tuples:
@@ -119,7 +120,7 @@ class Tuples:
         p_ref, v, a = path
         ch = K.chain(k, q_pred, c)
         J = _rows(K.ee_jacobian(ch))
-        rot_err = vec(K.rotation_error(ch.rotations[-1], R0))
+        rot_err = rotation_error(_rotation(ch.rotations[-1]), R0)
         pose_err = concat(p0 + p_ref - vec(ch.origins[-1]), -rot_err)
         trajectory.check_joints(k.n)
         zero = Vec(jnp.zeros_like(x) for x in v)
@@ -133,8 +134,7 @@ class Tuples:
                 factor = c(cholesky(c(tuple(map(tuple, A)))))
                 return lambda b: Vec(cho_solve(factor, tuple(b), c))
 
-            solve, rates = trajectory.redundant_solvers(J, gram_factor, p.redundancy, mtv, mv,
-                                                        lambda rows: Vec(Vec(r) for r in rows))
+            solve, rates = trajectory.redundant_solvers(J, gram_factor, p.redundancy)
             null = (rates, posture)
         jdot = lambda w: vec(K.jacobian_rate_times(ch, tuple(w)))
         return trajectory.resolved_rates(q_pred, solve, jdot, pose_err, concat(v, zero),
@@ -144,12 +144,13 @@ class Tuples:
         ch = K.chain(k, q, self.cut)
         links = K.link_inertias(k, ch, self.cut)
         M, G = K.mass_and_gravity(k, ch, links, self.cut)
-        return Kinematics(vec(ch.origins[-1]), vec(ch.rotations[-1]), _rows(K.ee_jacobian(ch)),
+        return Kinematics(vec(ch.origins[-1]), _rotation(ch.rotations[-1]),
+                          _rows(K.ee_jacobian(ch)),
                           vec(M), vec(G), (ch, links))
 
     def hand(self, k, q):
         ch = K.chain(k, q, self.cut)
-        return vec(ch.origins[-1]), vec(ch.rotations[-1])
+        return vec(ch.origins[-1]), _rotation(ch.rotations[-1])
 
     def velocity_products(self, kin: Kinematics, a, b):
         ch, links = kin.terms
@@ -174,14 +175,6 @@ class Tuples:
             return Vec(cho_solve(factor, rhs, self.cut))
 
         return solve
-
-    @staticmethod
-    def rotation_error(R, R_ref):
-        return vec(K.rotation_error(R, R_ref))
-
-    @staticmethod
-    def compose(R, R_rel):
-        return vec(tuple(rot(R, col) for col in R_rel))
 
 
 def _not_per_arm(v):
