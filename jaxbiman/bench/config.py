@@ -55,7 +55,7 @@ QUICK = Config(repeats=2, budget_s=5.0, batch_sizes=(256,), batch_steps=100,
                  reference_sizes=(256,), multi_sizes=(256,), grad_batch=8, arm_batch=64,
                  mujoco_batch=64, mujoco_steps=200,
                  sections=("rollout", "batch", "gradient", "dynamics", "pinocchio", "compile"),
-                 rollout_fast=False, batch_devices=False, batched_grad_engines=("reference",),
+                 rollout_fast=False, batch_devices=False, batched_grad_engines=(),
                  latency_programs=QUICK_PROGRAMS)
 FULL = Config(repeats=5, budget_s=20.0, batch_sizes=(1, 16, 256, 1024, 4096), batch_steps=200,
                 grad_steps=4800, dyn_batch=4096, dyn_scan=1000, pin_repeats=5)
