@@ -96,9 +96,27 @@ def _rollout(sc: Scenario, engine: str = "fast"):
     return fast.merge_tree(state), log
 
 
-def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
+def _segmented_scan(body, carry, xs, every: int):
+    """``lax.scan(body, carry, xs)[0]`` with the steps in segments of ``every``, each segment
+    under ``jax.checkpoint``: the backward pass keeps one carry per segment and recomputes a
+    segment's ``every`` carries when it reaches it (the rest, fewer than ``every`` steps, is
+    one more segment)."""
+    n = xs.shape[0]
+    whole = n - n % every
+
+    @jax.checkpoint
+    def segment(carry, ks):
+        return jax.lax.scan(body, carry, ks)[0]
+
+    carry, _ = jax.lax.scan(lambda c, ks: (segment(c, ks), None), carry,
+                            xs[:whole].reshape((whole // every, every)))
+    return segment(carry, xs[whole:]) if whole < n else carry
+
+
+def _evaluate(sc: Scenario, checkpoint: bool | int = False, engine: str = "fast"):
     """Summary of a rollout; ``checkpoint`` rematerialises each step in the backward pass
-    (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory."""
+    (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory; an int
+    k >= 2 also checkpoints segments of k steps (:func:`_segmented_scan`)."""
     acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
     if engine == "reference":
         p = prepare(sc)
@@ -116,7 +134,10 @@ def _evaluate(sc: Scenario, checkpoint: bool = False, engine: str = "fast"):
         # the fast kernels always rematerialise: their reverse mode then compiles and runs
         # faster (docs/PERFORMANCE.md), and the forward pass is unchanged
         body = jax.checkpoint(body)
-    carry, _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
+    if isinstance(checkpoint, bool):
+        carry, _ = jax.lax.scan(body, carry0, _scan_inputs(sc))
+    else:
+        carry = _segmented_scan(body, carry0, _scan_inputs(sc), checkpoint)
     acc = carry[-1]
     if engine != "reference":
         acc = fast.merge_tree(acc)
@@ -141,7 +162,7 @@ def rollout(scenario: Scenario, *, return_state: bool = False, engine: str = "au
     return (log, final) if return_state else log
 
 
-def evaluate(scenario: Scenario, *, checkpoint: bool = False,
+def evaluate(scenario: Scenario, *, checkpoint: bool | int = False,
              engine: str = "auto") -> metrics.Summary:
     """Simulate a scenario and return only its :class:`~jaxbiman.metrics.Summary`.
 
@@ -149,12 +170,20 @@ def evaluate(scenario: Scenario, *, checkpoint: bool = False,
     grow with the horizon: the function to ``vmap`` over thousands of conditions or to
     differentiate (``jax.vmap``, ``jax.grad`` and ``jax.jit`` compose with it; validation runs
     only on concrete inputs). ``checkpoint=True`` cuts the memory of ``jax.grad`` through it
-    (each step is recomputed in the backward pass instead of stored). ``engine`` is one of
+    (each step is recomputed in the backward pass instead of stored; memory then grows with
+    one carry per step); ``checkpoint=k`` (an int >= 2) keeps one carry per k steps and
+    recomputes a segment when the backward pass reaches it (about n / k + k carries for n steps,
+    least near k = sqrt(n), for one more forward pass). ``engine`` is one of
     :data:`ENGINES`; the fast engine always checkpoints (its gradient compiles slowly, the
     reference's several times faster: for gradients of one scenario, or where compile time
     matters, use ``engine='reference'``; see docs/PERFORMANCE.md).
     """
     engine = _choose_engine(engine, scenario)
+    if isinstance(checkpoint, bool) or checkpoint is None:
+        checkpoint = bool(checkpoint)
+    elif not isinstance(checkpoint, int) or checkpoint < 2:
+        raise ValueError(f"checkpoint must be True, False or an int k >= 2 (segments of k "
+                         f"steps), got {checkpoint!r}")
     if is_concrete(scenario):
         validate(scenario)
     return _evaluate_jit(scenario, checkpoint=checkpoint, engine=engine)

@@ -524,7 +524,7 @@ class RobustObjective:
     effort_weight: float = EFFORT_WEIGHT  # weight of the effort rate (per N^2 m^2), robust_cost
     bounds: dict | None = None  # {path: (low, high)} box for some gains, 0 < low <= gain
     engine: str = "auto"  # simulate.ENGINES; auto: gradient_engine() for descents, fast else
-    checkpoint: bool = True  # jax.checkpoint on the scan body: memory flat in the horizon
+    checkpoint: bool | int = True  # jax.checkpoint per step; an int k: also per k steps
     effort_limit: float | None = None  # cap on each condition's effort rate, a multiple of
     #                                    the initial gains' on that condition (robust_cost)
 

@@ -106,6 +106,29 @@ def test_gradient_through_rollout_matches_finite_differences():
         assert float(g[i]) == pytest.approx(float(fd), rel=1e-4, abs=1e-12)
 
 
+def test_segment_checkpoints_give_the_same_gradient_in_less_memory():
+    """checkpoint=k keeps one carry per segment of k steps (here 9 of 16 and a last of 6):
+    the value and gradient of checkpoint=True, for the temporary memory XLA plans for fewer
+    carries; a k below 2 is refused by name."""
+    base = paper_scenario("hybrid_external", n_steps=150)
+
+    def loss(qk, every):
+        sc = base.replace(controller__task__q_stiffness=qk)
+        return jnp.sum(simulate.evaluate(sc, checkpoint=every, engine="reference")
+                       .rms_tracking_error)
+
+    qk = jnp.asarray(base.controller.task.q_stiffness)
+    programs = {every: jax.jit(jax.value_and_grad(lambda q, every=every: loss(q, every)))
+                .lower(qk).compile() for every in (True, 16)}
+    (v_step, g_step), (v_seg, g_seg) = programs[True](qk), programs[16](qk)
+    assert float(v_seg) == pytest.approx(float(v_step), rel=1e-13)
+    np.testing.assert_allclose(np.asarray(g_seg), np.asarray(g_step), rtol=1e-12)
+    temp = {k: p.memory_analysis().temp_size_in_bytes for k, p in programs.items()}
+    assert temp[16] < 0.5 * temp[True], temp
+    with pytest.raises(ValueError, match="checkpoint must be True, False or an int k >= 2"):
+        simulate.evaluate(base, checkpoint=1)
+
+
 @pytest.mark.parametrize("override", [{"ball__stiffness": 1e9}, {"vibration__amplitude": 1e150}],
                          ids=["stiff_ball", "huge_vibration"])
 def test_gradient_stays_finite_after_an_instability(override):
