@@ -56,7 +56,7 @@ from jaxbiman import simulate, sweep, tuning  # noqa: E402
 from jaxbiman.bench.config import QUICK  # noqa: E402
 from jaxbiman.bench.sections import ROBUST_PATHS, batch_subprocess  # noqa: E402
 from jaxbiman.bench.timing import compile_timed, cpu_model, memory, source  # noqa: E402
-from jaxbiman.step import STAGES  # noqa: E402
+from jaxbiman.engine.step import STAGES  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 PUSH_BOX = {"push.amplitude": (10.0, 100.0), "push.frequency": (0.2, 10.0)}

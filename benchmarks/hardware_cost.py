@@ -2,7 +2,7 @@
 
 Prints a Markdown table: compile and run time of ``jax.vmap(evaluate)`` on the fast engine at
 B conditions (vibration amplitude over [5, 10] N) x N control steps of the task_space_external
-study, and two-arm steps/s, for the paper's loop and with each part of ``jaxbiman.hardware``:
+study, and two-arm steps/s, for the paper's loop and with each part of ``jaxbiman.models.hardware``:
 
     python benchmarks/hardware_cost.py [--batch 128] [--steps 1000] [--repeats 3]
 
@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 
 import jaxbiman as jb  # noqa: E402
 from jaxbiman import simulate  # noqa: E402
-from jaxbiman.sweep import batched_scenario  # noqa: E402
+from jaxbiman.studies.sweep import batched_scenario  # noqa: E402
 
 
 def variants(base):

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from .cache import default_cache_dir, use_compilation_cache
+from .core.cache import default_cache_dir, use_compilation_cache
 
 #: where the CLI keeps JAX's persistent compilation cache (a second run starts at once).
 CACHE_DIR = default_cache_dir()
@@ -18,7 +18,7 @@ def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR,
                   multi_output: bool = False) -> None:
     """Process-wide JAX set-up of the command line, done before any computation: float64, one
     XLA:CPU device per core (``cpu_devices``, default all cores; sweeps shard their batch over
-    them), XLA:CPU's options for the engines (:func:`jaxbiman.kernels.xla.use_cpu_options`:
+    them), XLA:CPU's options for the engines (:func:`jaxbiman.engine.fast.xla.use_cpu_options`:
     the scan of one scenario compiled as one kernel, batches kernel by kernel, and with
     ``multi_output`` multi-output fusion for the fast engine's batches; unless ``XLA_FLAGS``
     sets XLA's backend options itself) and the persistent compilation cache. A library user
@@ -28,7 +28,7 @@ def configure_jax(cpu_devices: int | None = None, cache_dir=CACHE_DIR,
     stay."""
     import jax
 
-    from .kernels import xla
+    from .engine.fast import xla
 
     jax.config.update("jax_enable_x64", True)
     try:
@@ -77,11 +77,11 @@ def _info(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import run_reproduction
+    from .studies.reproduce import run_reproduction
 
     base = None
     if args.scenario_file:  # the four studies on this file's arm, ball, path and timing
-        from .scenarios import Scenario
+        from .engine.scenarios import Scenario
 
         base = Scenario.from_dict(_read_json(args.scenario_file))
     if args.arm != "puma560":
@@ -94,7 +94,7 @@ def _reproduce(args) -> int:
     run_reproduction(args.out, law_form=args.law_form, figures=not args.no_figures,
                      progress=lambda m: print(m, flush=True), base=base, **extra)
     if args.readings:
-        from .readings import run_readings
+        from .studies.readings import run_readings
 
         print("readings matrix: the four studies under each reading of the paper's "
               "ambiguities", flush=True)
@@ -153,7 +153,7 @@ def _parse_axis(text: str):
 def _summary_metrics() -> tuple:
     import dataclasses
 
-    from .metrics import Summary
+    from .models.metrics import Summary
 
     return tuple(f.name for f in dataclasses.fields(Summary))
 
@@ -182,7 +182,7 @@ def _resolve_scenario(args, doc) -> None:
     """Set ``args.scenario``: as given; else the scenario ``--gains`` was tuned on (a
     ``tuned.json`` records it); else the command's default. Gains tuned on one paper scenario
     are refused on another, which would run another controller with them."""
-    from .scenarios import PAPER_SCENARIOS
+    from .engine.scenarios import PAPER_SCENARIOS
 
     tuned_on = doc.get("scenario") if isinstance(doc, dict) else None
     tuned_on = tuned_on if tuned_on in PAPER_SCENARIOS else None  # a file's base is not named
@@ -199,7 +199,7 @@ def _base_scenario(args, **overrides):
     """The study's starting scenario: ``--scenario-file`` (a ``Scenario.to_dict`` JSON), else
     the paper scenario ``--scenario`` (default: the one ``--gains`` was tuned on); then
     ``overrides``, then the ``--gains``."""
-    from .scenarios import Scenario, paper_scenario
+    from .engine.scenarios import Scenario, paper_scenario
 
     doc = _gains_doc(args)
     _resolve_scenario(args, doc)
@@ -217,8 +217,9 @@ def _sweep(args) -> int:
 
     import numpy as np
 
-    from . import plots, progress
-    from .sweep import run_sweep
+    from .core import progress
+    from .studies.sweep import run_sweep
+    from .views import plots
 
     names = [path for path, _ in args.axis]
     twice = sorted({k for k in names if names.count(k) > 1})
@@ -269,8 +270,9 @@ def _boundary(args) -> int:
 
     import numpy as np
 
-    from . import plots, progress
-    from .boundaries import boundary, sensitivity, sensitivity_table
+    from .core import progress
+    from .studies.boundaries import boundary, sensitivity, sensitivity_table
+    from .views import plots
 
     args.across = args.across or []
     names = [path for path, _ in args.across]
@@ -336,7 +338,7 @@ def _parse_conditions(text: str):
             ) from None
     if not ranges:
         raise argparse.ArgumentTypeError(f"{text!r}: name at least one PATH=LOW:HIGH")
-    from .sweep import sample
+    from .studies.sweep import sample
 
     try:  # sample checks n >= 1 and finite LOW <= HIGH
         return sample(ranges, n, seed=seed), text
@@ -347,8 +349,9 @@ def _parse_conditions(text: str):
 def _tune(args) -> int:
     import json
 
-    from . import plots, progress
-    from .tuning import tune
+    from .core import progress
+    from .studies.tuning import tune
+    from .views import plots
 
     if args.steps is not None:
         print("jaxbiman tune: --steps is deprecated (here it meant gradient updates, elsewhere "
@@ -392,9 +395,9 @@ def _tune(args) -> int:
 def _tune_robust(args, base, full) -> int:
     import json
 
-    from . import progress
-    from .tuning import RobustObjective
-    from .tuning_study import compare, write_study
+    from .core import progress
+    from .studies.tuning import RobustObjective
+    from .studies.tuning_study import compare, write_study
 
     train, train_spec = args.train
     objective = RobustObjective(base, args.param, train, cvar=args.cvar,
@@ -444,7 +447,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _scenario_options(parser, command: str) -> None:
     """--scenario-file, --scenario and --gains: where a study's scenario comes from."""
-    from .scenarios import PAPER_SCENARIOS
+    from .engine.scenarios import PAPER_SCENARIOS
 
     parser.add_argument("--scenario-file", default=None, metavar="FILE",
                         help="start from this scenario (JSON of Scenario.to_dict, e.g. a "
@@ -467,10 +470,10 @@ def _timing_options(parser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per study); every option's help shows its default."""
-    from .adaptation import FORMS
-    from .arms import ARMS
-    from .simulate import ENGINES
-    from .tuning import LINESEARCHES
+    from .arms.registry import ARMS
+    from .engine.simulate import ENGINES
+    from .models.adaptation import FORMS
+    from .studies.tuning import LINESEARCHES
 
     engines = [e for e in ENGINES if e != "auto"]  # the ones a batched call names itself
     p = _Parser(
@@ -642,7 +645,7 @@ def main(argv=None) -> int:
         configure_jax(args.cpu_devices or 1, None)  # compile times without the cache
     else:
         # multi-output fusion speeds up the fast engine's batches and slows the reference
-        # engine and the gradient (kernels.xla): only a sweep on the fast engine turns it on
+        # engine and the gradient (engine.fast.xla): only a sweep on the fast engine turns it on
         configure_jax(args.cpu_devices, None if args.no_cache else CACHE_DIR,
                       multi_output=args.command == "sweep" and args.engine == "fast")
     debug = args.debug or os.environ.get("JAXBIMAN_DEBUG", "") not in ("", "0")

@@ -26,7 +26,7 @@ import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import plots, progress
-from jaxbiman.sweep import sample
+from jaxbiman.studies.sweep import sample
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 jb.use_compilation_cache()  # a re-run loads its compiled programs

@@ -2,7 +2,8 @@
 
 Sweeps ball stiffness k, the springs' natural length l and the hand distance p* for all four
 paper scenarios and prints, for each condition, the squeeze k (l - p*/2) with which the hands
-hold the ball and whether claims (i)-(iv) hold (see jaxbiman.reproduce.claims). The spring is
+hold the ball and whether claims (i)-(iv) hold (see jaxbiman.studies.reproduce.claims). The spring
+is
 3-D and isotropic: besides the squeeze along the grasp axis it couples the hands sideways.
 """
 
@@ -14,8 +15,8 @@ import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import progress
-from jaxbiman.metrics import to_json
-from jaxbiman.reproduce import claims
+from jaxbiman.models.metrics import to_json
+from jaxbiman.studies.reproduce import claims
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 jb.use_compilation_cache()  # a re-run loads its compiled programs

@@ -12,7 +12,7 @@ from pathlib import Path
 import jax
 
 import jaxbiman as jb
-from jaxbiman.tuning import sensitivity
+from jaxbiman.studies.tuning import sensitivity
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 jb.use_compilation_cache()  # a re-run loads its compiled programs

@@ -63,7 +63,7 @@ import numpy as np
 
 import jaxbiman as jb
 from jaxbiman import cmaes, plots, progress, tuning_study
-from jaxbiman.scenarios import get_path
+from jaxbiman.engine.scenarios import get_path
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 # the stages compile the same batched programs again (one per draw set and box): the

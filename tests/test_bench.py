@@ -13,7 +13,7 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import bench, sweep
-from jaxbiman.scenarios import paper_scenario
+from jaxbiman.engine.scenarios import paper_scenario
 
 TOL = 1e-10
 

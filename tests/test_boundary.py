@@ -10,8 +10,8 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import boundaries as bd
-from jaxbiman.scenarios import get_path, set_path
-from jaxbiman.sweep import batched_scenario
+from jaxbiman.engine.scenarios import get_path, set_path
+from jaxbiman.studies.sweep import batched_scenario
 
 ALONG = "vibration.amplitude"
 ACROSS = {"vibration.frequency": [50.0, 100.0]}
@@ -115,7 +115,7 @@ def test_table_and_json_round_trip(traced, tmp_path):
 
 
 def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
-    from jaxbiman.margin_tuning import tune_margin
+    from jaxbiman.studies.margin_tuning import tune_margin
 
     r = tune_margin(base, ALONG, {"vibration.frequency": [50.0]}, ["controller.kappa"],
                     bracket=(1.0, 60.0), tol=1e-3, steps=3, learning_rate=0.2,

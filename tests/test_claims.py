@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from jaxbiman import metrics, simulate
-from jaxbiman.readings import reading_scenario
-from jaxbiman.reproduce import claims, effort_shares
-from jaxbiman.scenarios import PAPER_SCENARIOS, paper_scenario
+from jaxbiman.engine.scenarios import PAPER_SCENARIOS, paper_scenario
+from jaxbiman.studies.readings import reading_scenario
+from jaxbiman.studies.reproduce import claims, effort_shares
 
 READINGS = {"default": [], "task_margin": ["task_margin"]}
 
@@ -119,7 +119,7 @@ def test_effort_is_mostly_gravity_and_feedforward(hybrid_log):
 def test_every_reading_changes_what_it_says():
     import jax
 
-    from jaxbiman.readings import READINGS
+    from jaxbiman.studies.readings import READINGS
 
     def differs(a, b):
         (la, ta), (lb, tb) = jax.tree_util.tree_flatten(a), jax.tree_util.tree_flatten(b)
@@ -140,7 +140,7 @@ def test_every_reading_changes_what_it_says():
 def test_readings_matrix_writes_rows_and_tables(tmp_path):
     import json
 
-    from jaxbiman.readings import run_readings
+    from jaxbiman.studies.readings import run_readings
 
     lines = []
     doc = run_readings(tmp_path, rows=[("default",), ("task_margin", "elbow_push")],

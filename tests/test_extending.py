@@ -1,7 +1,7 @@
 """A model defined outside the package runs on both engines (docs/EXTENDING.md).
 
 Two adaptive laws are written here, in this test file only, against the
-:class:`jaxbiman.adaptation.Law` protocol with :mod:`jaxbiman.algebra`: a constant-gain
+:class:`jaxbiman.models.adaptation.Law` protocol with :mod:`jaxbiman.core.algebra`: a constant-gain
 impedance (no adaptation; Hogan's impedance control) and an error-scheduled impedance whose
 target stiffness and damping fall as a / (1 + b ||eps||^2) and which the state follows with a
 first-order lag. Both run on the reference engine and on the fast engine (``run_sweep``), and
@@ -18,9 +18,9 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import simulate
-from jaxbiman.adaptation import AdaptiveState
-from jaxbiman.algebra import diag, dot, maximum, minimum, mv, zeros_like
-from jaxbiman.fields import param
+from jaxbiman.core.algebra import diag, dot, maximum, minimum, mv, zeros_like
+from jaxbiman.core.fields import param
+from jaxbiman.models.adaptation import AdaptiveState
 
 
 @jax.tree_util.register_dataclass

@@ -1,4 +1,5 @@
-"""Sensors, actuators, delay and random disturbances (jaxbiman.hardware, disturbance.Random*):
+"""Sensors, actuators, delay and random disturbances (jaxbiman.models.hardware,
+disturbance.Random*):
 each model against its definition, in rollouts of the reference engine (the fast engine is
 held equal to it on every new leaf by test_kernels' generic leaf test), statistics over
 seeds, gradients against finite differences, and bad input named."""
@@ -323,7 +324,7 @@ def test_bad_input_is_named(base, change, message):
 
 def test_paths_into_absent_parts(base):
     """A path into an absent part reads its ideal default and, set, puts the part in."""
-    from jaxbiman.scenarios import get_path
+    from jaxbiman.engine.scenarios import get_path
 
     assert base.actuators is None and float(get_path(base, "actuators.delay")) == 0.0
     sc = base.replace(actuators__delay=0.002)

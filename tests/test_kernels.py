@@ -1,4 +1,4 @@
-"""The fast kernels (jaxbiman.kernels) against the readable reference they claim to equal:
+"""The fast kernels (jaxbiman.engine.fast) against the readable reference they claim to equal:
 arm dynamics to 1e-12 relative at random states, whole rollouts to 1e-10, under vmap, and the
 fusion cut (a no-op on values that must survive XLA's simplifier)."""
 
@@ -12,9 +12,9 @@ from bases import hardware_base
 
 import jaxbiman as jb
 from jaxbiman import control, robot, simulate, sweep
-from jaxbiman.algebra import merge, split
-from jaxbiman.kernels import arm as K
-from jaxbiman.kernels import tuples, xla
+from jaxbiman.core.algebra import merge, split
+from jaxbiman.engine.fast import arm as K
+from jaxbiman.engine.fast import tuples, xla
 
 RTOL = 1e-12
 
@@ -277,7 +277,7 @@ def test_fusion_cut_is_the_identity_and_survives_xla():
 
 
 def test_vmapped_calls_are_detected_for_the_auto_engine():
-    from jaxbiman.trees import is_vmapped
+    from jaxbiman.core.trees import is_vmapped
 
     seen = []
     probe = lambda x: seen.append(is_vmapped(x)) or x
@@ -335,7 +335,7 @@ def hardware_leaves():
 def test_every_scenario_leaf_moves_both_engines_the_same_way(leaves, request):
     """Perturb every numeric leaf of a Scenario, one leaf per batch element: both engines must
     give the same log for each. A leaf that one engine ignored would move only the other's. The
-    second base switches every hardware model on (jaxbiman.hardware and the random
+    second base switches every hardware model on (jaxbiman.models.hardware and the random
     disturbances), so their leaves are covered too."""
     runs, names = request.getfixturevalue(leaves)
     run = {eng: runs[eng][0] for eng in BOTH}  # the logs
@@ -409,7 +409,7 @@ def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkey
     assert not xla.multi_output_fusion()
     code = (
         "import json, jax\n"
-        "from jaxbiman.kernels import xla\n"
+        "from jaxbiman.engine.fast import xla\n"
         "assert xla.use_cpu_options() and not xla.use_cpu_options()\n"
         "assert not xla.multi_output_fusion()\n"
         "jax.config.update('jax_enable_x64', True)\n"
@@ -436,7 +436,7 @@ def test_multi_output_fusion_gives_the_fast_batch_the_same_values():
     already."""
     code = (
         "import json, jax\n"
-        "from jaxbiman.kernels import xla\n"
+        "from jaxbiman.engine.fast import xla\n"
         "assert xla.use_cpu_options(True) and xla.multi_output_fusion()\n"
         "jax.config.update('jax_enable_x64', True)\n"
         "import numpy as np, jaxbiman as jb\n"

@@ -9,7 +9,7 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import adaptation, disturbance, payload, trajectory
-from jaxbiman.scenarios import Scenario
+from jaxbiman.engine.scenarios import Scenario
 
 U = jnp.array([0.0, 1.0, 0.0])
 

@@ -15,7 +15,7 @@ import pytest
 import jaxbiman as jb
 from jaxbiman import bench, robot
 from jaxbiman.bench import mujoco_adapter
-from jaxbiman.scenarios import arm_pair, paper_scenario
+from jaxbiman.engine.scenarios import arm_pair, paper_scenario
 
 
 def _rot(quat):

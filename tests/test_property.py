@@ -18,7 +18,7 @@ import pytest
 from bases import hardware_base
 
 from jaxbiman import simulate, tuning
-from jaxbiman.scenarios import SCALAR_FIELDS, get_path, paper_scenario, set_path, validate
+from jaxbiman.engine.scenarios import SCALAR_FIELDS, get_path, paper_scenario, set_path, validate
 
 EXAMPLES = int(os.environ.get("JAXBIMAN_PROPERTY_EXAMPLES", "40"))
 SEED = int(os.environ.get("JAXBIMAN_PROPERTY_SEED", "20261214"))

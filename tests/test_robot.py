@@ -1,4 +1,4 @@
-"""Tests of :mod:`jaxbiman.robot` and :mod:`jaxbiman.puma560`.
+"""Tests of :mod:`jaxbiman.arms.robot` and :mod:`jaxbiman.arms.puma560`.
 
 The library builds M from link Jacobians, C from the Christoffel symbols of M and G from the
 COM Jacobians. Every check here reaches the same quantities by an *independent* route:

@@ -10,8 +10,8 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import metrics, simulate
-from jaxbiman.scenarios import paper_scenario
-from jaxbiman.trees import cast_floating
+from jaxbiman.core.trees import cast_floating
+from jaxbiman.engine.scenarios import paper_scenario
 
 SHORT = 300  # control steps (0.3 s)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxbiman import cli, executables, results, simulate, sweep, tuning
-from jaxbiman.scenarios import paper_scenario
+from jaxbiman.engine.scenarios import paper_scenario
 
 AXES = {"vibration.amplitude": [0.0, 10.0, 60.0], "ball.mass": [0.5, 2.0]}
 
@@ -139,7 +139,7 @@ def test_cli_gives_jax_one_device_per_requested_core():
     import subprocess
     import sys
 
-    from jaxbiman.kernels import xla
+    from jaxbiman.engine.fast import xla
 
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run([sys.executable, "-m", "jaxbiman.cli", "--no-cache", "--cpu-devices",
@@ -157,7 +157,7 @@ def test_importing_changes_no_global_state_and_float32_warns():
         "import os, warnings, jax, matplotlib\n"
         "backend, flags = matplotlib.get_backend(), os.environ.get('XLA_FLAGS')\n"
         "import jaxbiman as jb\n"
-        "import jaxbiman.plots\n"
+        "import jaxbiman.views.plots\n"
         "assert not jax.config.jax_enable_x64, 'import switched on float64'\n"
         "assert os.environ.get('XLA_FLAGS') == flags, 'import set XLA_FLAGS'\n"
         "assert matplotlib.get_backend() == backend, 'import switched the backend'\n"
@@ -215,7 +215,7 @@ def test_reproduce_writes_figures_tables_and_json(tmp_path, saved_figures):
     """The main job end to end on a short horizon (the claims are tested on the full one)."""
     from figure_checks import line_data, unlabelled
 
-    from jaxbiman.reproduce import run_reproduction
+    from jaxbiman.studies.reproduce import run_reproduction
 
     lines = []
     doc = run_reproduction(tmp_path, progress=lines.append, n_steps=300)
@@ -546,7 +546,7 @@ def test_sweep_result_to_xarray(labelled):
     np.testing.assert_array_equal(got, labelled.grid("rms_tracking_error")[2, 1])
     assert json.loads(ds.attrs["scenario"])["ball"]["radius"] == 0.25
     # each metric's own dimensions are the ones it declares, and match its values' shape
-    from jaxbiman.metrics import Summary
+    from jaxbiman.models.metrics import Summary
 
     for name in Summary.__dataclass_fields__:
         assert ds[name].dims == labelled.dims + Summary.dims(name), name

@@ -11,7 +11,7 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import cli, tuning, tuning_study
-from jaxbiman.scenarios import Scenario, get_path
+from jaxbiman.engine.scenarios import Scenario, get_path
 
 PATHS = ["controller.kappa", "controller.margin"]
 

@@ -1,5 +1,5 @@
-"""General chains (jaxbiman.robot.make_chain, make_arm's conventions), URDF loading
-(jaxbiman.urdf) and the shipped arms (jaxbiman.arms), each checked by an independent route:
+"""General chains (jaxbiman.arms.robot.make_chain, make_arm's conventions), URDF loading
+(jaxbiman.arms.urdf) and the shipped arms (jaxbiman.arms), each checked by an independent route:
 
 * Pinocchio (an optional extra; skipped without it) on the same URDF files: M(q), g(q),
   C(q, qd) qd and the tip pose at random states, to 1e-10;

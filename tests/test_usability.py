@@ -11,7 +11,7 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import cli, executables, plots, sweep
-from jaxbiman.scenarios import Scenario
+from jaxbiman.engine.scenarios import Scenario
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +170,7 @@ def test_the_cli_offers_what_the_registries_hold(monkeypatch):
 
 
 def test_summary_tables_say_their_units():
-    from jaxbiman.reproduce import format_table
+    from jaxbiman.studies.reproduce import format_table
 
     d = {"completed": True, "failure": None, "failure_time_s": None,
          "rms_tracking_error": [0.1, 0.1], "rms_position_error_m": [0.005, 0.005],
@@ -190,7 +190,7 @@ def test_animation_has_its_frames_and_a_small_file(tmp_path):
     path = plots.save_gif(anim, tmp_path / "a.gif")
     assert 0 < path.stat().st_size < 2_000_000
     assert Image.open(path).n_frames == 6
-    from jaxbiman.animation import joint_positions
+    from jaxbiman.views.animation import joint_positions
 
     joints = joint_positions(log, sc.arm, [0])  # one Arm: twins
     np.testing.assert_allclose(joints[0, :, -1], np.asarray(log.x)[0], atol=1e-12)  # hands
@@ -204,7 +204,7 @@ def state():
     return {"x64": jax.config.jax_enable_x64, "cache": jax.config.jax_compilation_cache_dir,
             "devices": jax.config.jax_num_cpu_devices, "backend": matplotlib.get_backend()}
 before = state()
-import jaxbiman, jaxbiman.plots, jaxbiman.cli, jaxbiman.bench
+import jaxbiman, jaxbiman.views.plots, jaxbiman.cli, jaxbiman.bench
 imported = state()
 folder = jaxbiman.use_compilation_cache(FOLDER)
 print(json.dumps([before, imported, state(), str(folder)]))

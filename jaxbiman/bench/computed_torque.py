@@ -9,9 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import robot, trajectory
-from ..linalg import mv, spd_solve
-from ..puma560 import QN, puma560
+from ..arms import robot
+from ..arms.puma560 import QN, puma560
+from ..core.linalg import mv, spd_solve
+from ..models import trajectory
 from .config import CT_DISPLACEMENT, CT_DT, CT_DURATION, CT_GAINS
 
 __all__ = ["ct_reference", "ct_scan", "ct_scan_jit", "ct_job_jax"]

@@ -1,5 +1,5 @@
 """MuJoCo side by side: an MJCF model of a scenario's two arms, generated from their
-:class:`~jaxbiman.robot.Arm` parameters, its check against jaxbiman, and the timings a user
+:class:`~jaxbiman.arms.robot.Arm` parameters, its check against jaxbiman, and the timings a user
 choosing a simulator would compare (``mujoco.rollout`` batched over threads, MuJoCo's C step
 loop). MuJoCo is optional (``pip install .[mujoco]``).
 
@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import robot
-from ..scenarios import arm_pair
+from ..arms import robot
+from ..engine.scenarios import arm_pair
 from .config import MUJOCO_MISSING
 
 __all__ = ["import_mujoco", "mjcf", "build_mujoco_model", "check_mujoco_model"]
 
 #: the right base sits at the left one + p* along this world axis (+ right_base_offset), as in
-#: :class:`~jaxbiman.scenarios.Scenario`'s field docs
+#: :class:`~jaxbiman.engine.scenarios.Scenario`'s field docs
 HAND_AXIS = np.array([0.0, 1.0, 0.0])
 
 
@@ -138,7 +138,8 @@ def mjcf(sc) -> str:
 
 
 def robot_arm(pair, k: int):
-    """Arm ``k`` (0 left, 1 right) of a stacked pair from :func:`~jaxbiman.scenarios.arm_pair`."""
+    """Arm ``k`` (0 left, 1 right) of a stacked pair from
+    :func:`~jaxbiman.engine.scenarios.arm_pair`."""
     import jax
 
     return jax.tree_util.tree_map(lambda x: x[k], pair)

@@ -9,8 +9,8 @@ from functools import partial
 import jax
 import numpy as np
 
-from .. import robot
-from ..puma560 import puma560
+from ..arms import robot
+from ..arms.puma560 import puma560
 from .config import CT_DT, CT_GAINS, PIN_MISSING
 
 __all__ = ["import_pinocchio", "build_pinocchio_model", "check_pinocchio_model",
@@ -25,13 +25,13 @@ def import_pinocchio():
 
 
 def placement(pin, arm, i):
-    """SE3 of the arm's fixed placement P_i (:class:`~jaxbiman.robot.Arm`)."""
+    """SE3 of the arm's fixed placement P_i (:class:`~jaxbiman.arms.robot.Arm`)."""
     return pin.SE3(np.asarray(arm.placement_rotation[i], np.float64),
                    np.asarray(arm.placement_translation[i], np.float64))
 
 
 def build_pinocchio_model(arm=None):
-    """A Pinocchio model of an :class:`~jaxbiman.robot.Arm` (default: PUMA 560).
+    """A Pinocchio model of an :class:`~jaxbiman.arms.robot.Arm` (default: PUMA 560).
 
     Joint i is a revolute-z joint at frame i-1 (turned by the offset); frame i is the placement
     P_i after it, which places the body inertia (given about the COM in frame i) and the next

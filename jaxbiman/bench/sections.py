@@ -13,11 +13,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import robot, simulate, sweep
-from ..puma560 import puma560
-from ..scenarios import paper_scenario, validate
-from ..trees import cast_floating
-from ..tuning import RobustObjective
+from ..arms import robot
+from ..arms.puma560 import puma560
+from ..core.trees import cast_floating
+from ..engine import simulate
+from ..engine.scenarios import paper_scenario, validate
+from ..studies import sweep
+from ..studies.tuning import RobustObjective
 from .computed_torque import ct_reference, ct_scan_jit
 from .config import CT_DISPLACEMENT, CT_DT, CT_GAINS, MUJOCO_MISSING, PIN_MISSING, Config
 from .mujoco_adapter import check_mujoco_model, import_mujoco, mujoco_rows
@@ -100,10 +102,10 @@ def batch_rows(sizes, steps: int, engine: str, dtype: str = "float64", repeats: 
 def batch_subprocess(devices: int, sizes, steps, engine, dtype, cfg, arm="puma560") -> list:
     """:func:`batch_rows` in a fresh process with ``devices`` XLA:CPU devices (the device count
     must be set before JAX starts); the fast engine's under XLA:CPU's multi-output fusion, as
-    ``jaxbiman sweep`` runs it (:func:`jaxbiman.kernels.xla.with_multi_output_fusion`)."""
+    ``jaxbiman sweep`` runs it (:func:`jaxbiman.engine.fast.xla.with_multi_output_fusion`)."""
     import subprocess
 
-    from ..kernels import xla
+    from ..engine.fast import xla
 
     code = ("import json, jax\n"
             f"jax.config.update('jax_num_cpu_devices', {devices})\n"
@@ -233,7 +235,7 @@ ROBUST_PATHS = ("controller.kappa", "controller.margin", "controller.task.q_forc
 
 def bench_robust_update(cfg: Config, progress) -> dict:
     """One robust tuning update as ``tune_robust`` compiles it: ``value_and_grad`` of the
-    :class:`~jaxbiman.tuning.RobustObjective` (19 log-gains, a batch of ``cfg.grad_batch``
+    :class:`~jaxbiman.studies.tuning.RobustObjective` (19 log-gains, a batch of ``cfg.grad_batch``
     push conditions, the paper horizon, reference engine), against one batched forward;
     compile, run and XLA memory with ``jax.checkpoint`` on the scan body, and the compiled
     memory plan without it (compiled, not run: plain reverse mode stores every step of every

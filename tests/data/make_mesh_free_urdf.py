@@ -1,4 +1,4 @@
-"""Write the mesh-free URDF files shipped in ``jaxbiman/data`` from example-robot-data.
+"""Write the mesh-free URDF files shipped in ``jaxbiman/arms/data`` from example-robot-data.
 
 Usage: ``python tests/data/make_mesh_free_urdf.py PATH/TO/example-robot-data``
 
@@ -14,7 +14,7 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parents[2] / "jaxbiman" / "data"
+OUT = Path(__file__).resolve().parents[2] / "jaxbiman" / "arms" / "data"
 
 SOURCES = {
     "panda.urdf": ("robots/panda_description/urdf/panda.urdf",

@@ -1,0 +1,1 @@
+"""Views: matplotlib figures and animations of logs, sweeps and studies; no physics."""
