@@ -63,7 +63,7 @@ MODULES = {
                                             "failure", "hardware", "metrics", "payload",
                                             "trajectory")},
     **{name: f"engine.{name}" for name in ("arrays", "scenarios", "simulate", "step")},
-    **{name: f"studies.{name}" for name in ("boundaries", "cmaes", "margin_tuning", "readings",
+    **{name: f"studies.{name}" for name in ("boundaries", "boundary_tuning", "cmaes", "readings",
                                              "reproduce", "results", "sweep", "tuning",
                                              "tuning_study")},
     **{name: f"views.{name}" for name in ("animation", "plots")},

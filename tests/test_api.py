@@ -119,8 +119,7 @@ DOCUMENTED = sorted({*ROOT.glob("*.md"), *ROOT.glob("docs/**/*.md"),
 
 def test_every_documented_short_name_resolves():
     """``jb.NAME`` and ``jb.MODULE.NAME`` in the README, docs, notebooks, sweeps, benchmarks and
-    tests exist: the
-    public surface outlives where the folders keep the modules."""
+    tests exist: the public surface outlives where the folders keep the modules."""
     import re
 
     import jaxbiman as jb

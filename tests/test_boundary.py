@@ -41,14 +41,14 @@ def traced(base):
 
 def test_margin_is_positive_exactly_while_the_run_holds(dense):
     assert dense.completed.any() and (~dense.completed).any()  # the grid spans the boundary
-    np.testing.assert_array_equal(dense.margin > 0, dense.completed)
-    assert np.all(dense.margin <= 1) and np.all(np.isfinite(dense.margin))
+    np.testing.assert_array_equal(dense.failure_margin > 0, dense.completed)
+    assert np.all(dense.failure_margin <= 1) and np.all(np.isfinite(dense.failure_margin))
 
 
 def test_margin_is_continuous_across_the_boundary(dense):
     """Holding runs' margins fall to zero linearly and failing runs' margins start at zero:
     no jump at the first failing grid value bigger than the steps of the holding side."""
-    for m, ok in zip(dense.margin, dense.completed, strict=True):
+    for m, ok in zip(dense.failure_margin, dense.completed, strict=True):
         first_fail = int(np.argmin(ok))
         step = abs(m[first_fail - 1] - m[first_fail - 2])
         assert abs(m[first_fail] - m[first_fail - 1]) <= 1.5 * step
@@ -60,16 +60,16 @@ def test_boundary_equals_the_dense_grid_with_5x_fewer_rollouts(traced, dense):
     # the grid's boundary lies in [last holding, last holding + 1 N]
     assert np.all(np.abs(traced.critical - (last_holding + 0.5)) <= 1.0)
     assert np.all(traced.fails - traced.holds <= traced.tol)
-    assert np.all(traced.margin > 0) and not traced.jump.any()  # a continuous crossing
+    assert np.all(traced.failure_margin > 0) and not traced.jump.any()  # a continuous crossing
     assert np.all(traced.rollouts * 5 <= GRID.size), traced.rollouts
-    assert traced.batched_rollouts * 5 <= dense.margin.size
+    assert traced.batched_rollouts * 5 <= dense.failure_margin.size
 
 
 def test_bracket_without_a_crossing_is_reported(base):
     r = jb.boundary(base, ALONG, ACROSS, bracket=(1.0, 20.0), tol=1.0)
     assert list(r.status) == ["above", "above"] and np.all(np.isnan(r.critical))
     np.testing.assert_array_equal(r.holds, [20.0, 20.0])
-    assert np.all(r.margin > 0)  # the margin at the top of the bracket, where it holds
+    assert np.all(r.failure_margin > 0)  # the margin at the top of the bracket, where it holds
     r = jb.boundary(base, ALONG, {"vibration.frequency": [50.0]}, bracket=(45.0, 60.0))
     assert list(r.status) == ["below"] and r.fails[0] == 45.0
 
@@ -114,10 +114,10 @@ def test_table_and_json_round_trip(traced, tmp_path):
     assert data["along"] == ALONG and data["status"] == ["found", "found"]
 
 
-def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
-    from jaxbiman.studies.margin_tuning import tune_margin
+def test_boundary_tuning_pushes_the_boundary_out_within_the_box(base):
+    from jaxbiman.studies.boundary_tuning import tune_boundary
 
-    r = tune_margin(base, ALONG, {"vibration.frequency": [50.0]}, ["controller.kappa"],
+    r = tune_boundary(base, ALONG, {"vibration.frequency": [50.0]}, ["controller.kappa"],
                     bracket=(1.0, 60.0), tol=1e-3, steps=3, learning_rate=0.2,
                     effort_weight=0.1, box=1.5)
     assert r.best_at > 0 and r.objective[r.best_at] > r.objective[0]
@@ -126,7 +126,7 @@ def test_margin_tuning_pushes_the_boundary_out_within_the_box(base):
     assert kappa < r.best["controller.kappa"] <= 1.5 * kappa * (1 + 1e-12)  # up, in the box
     assert r.boundaries[1].critical[0] == pytest.approx(r.critical[r.best_at, 0])
     with pytest.raises(ValueError, match="steps = 0"):
-        tune_margin(base, ALONG, {}, ["controller.kappa"], bracket=(1.0, 60.0), steps=0)
+        tune_boundary(base, ALONG, {}, ["controller.kappa"], bracket=(1.0, 60.0), steps=0)
 
 
 def test_cli_writes_the_table_json_and_figure(tmp_path, capsys):
@@ -183,8 +183,8 @@ def test_a_crossing_whose_margin_rises_at_the_holding_point_is_a_jump():
     r = bd.trace_crossings(margin, 1, (0.0, 1.0), 1e-3)
     assert list(r["status"]) == ["found"] and r["holds"][0] < c <= r["fails"][0]
     width = r["fails"] - r["holds"]
-    assert r["slope"][0] > 0 and r["margin"][0] <= 2 * abs(r["slope"][0]) * width[0]
-    assert r["jump"][0], ("reported continuous", r["margin"], r["slope"], width)
+    assert r["slope"][0] > 0 and r["failure_margin"][0] <= 2 * abs(r["slope"][0]) * width[0]
+    assert r["jump"][0], ("reported continuous", r["failure_margin"], r["slope"], width)
     falling = bd.trace_crossings(_cliff([c]), 1, (0.0, 1.0), 1e-3)  # a falling margin's jump
     assert list(falling["status"]) == ["found"] and falling["jump"][0]
 

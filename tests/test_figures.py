@@ -85,7 +85,7 @@ def _boundary(critical, status):
         axes={"push.frequency": np.array([10.0, 20.0])},
         conditions={"push.frequency": np.array([10.0, 20.0])}, critical=np.array(critical),
         holds=np.array(critical) - 0.05, fails=np.array(critical) + 0.05,
-        margin=np.full(n, 1e-3), slope=np.full(n, -0.1), status=np.array(status),
+        failure_margin=np.full(n, 1e-3), slope=np.full(n, -0.1), status=np.array(status),
         jump=np.zeros(n, bool), rollouts=np.full(n, 6), batched_rollouts=6 * n, iterations=2,
         seconds=1.0, compile_seconds=0.5, engine="reference")
 

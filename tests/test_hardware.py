@@ -1,8 +1,7 @@
 """Sensors, actuators, delay and random disturbances (jaxbiman.models.hardware,
-disturbance.Random*):
-each model against its definition, in rollouts of the reference engine (the fast engine is
-held equal to it on every new leaf by test_kernels' generic leaf test), statistics over
-seeds, gradients against finite differences, and bad input named."""
+disturbance.Random*): each model against its definition, in rollouts of the reference engine (the
+fast engine is held equal to it on every new leaf by test_kernels' generic leaf test), statistics
+over seeds, gradients against finite differences, and bad input named."""
 
 import jax
 import jax.numpy as jnp

@@ -317,7 +317,7 @@ LEAF_STEPS = 40  # the hardware base's horizon
 #: effort limits (data for users, not in the dynamics), the redundancy gains (idle for a
 #: 6-joint arm) and the failure limits (thresholds not reached; their margins do not bind, the
 #: drop margin being the smallest). The ball radius moves the log's margin column
-#: (Log.margin, the drop margin) though the ball is not dropped.
+#: (Log.failure_margin, the drop margin) though the ball is not dropped.
 IDLE_LEAVES = {".arm.coulomb_velocity", ".arm.qlim", ".arm.velocity_limit",
                ".arm.effort_limit", ".limits.max_joint_speed", ".limits.max_position_error",
                ".redundancy.gain", ".redundancy.damping"}
@@ -383,7 +383,7 @@ def _in_a_fresh_process(code: str) -> dict:
 
 
 def test_cpu_options_compile_a_rollout_as_one_kernel_with_the_same_values(monkeypatch):
-    """kernels.xla.use_cpu_options: in a fresh process, set before JAX starts, a rollout
+    """engine.fast.xla.use_cpu_options: in a fresh process, set before JAX starts, a rollout
     compiles as one kernel (XLA:CPU's small call) on the reference engine and gives this
     process's values (without the backend options) to 1e-12; the fast engine traces its fusion
     cuts under the default options and none under multi-output fusion; a user's own backend

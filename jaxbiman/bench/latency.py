@@ -68,7 +68,8 @@ def robust_gradient(engine):
 def boundary_tangent():
     sc = jb.paper_scenario("hybrid_external")
     def margin(a):
-        return simulate.evaluate(sc.replace(vibration__amplitude=a), engine="reference").margin
+        run = simulate.evaluate(sc.replace(vibration__amplitude=a), engine="reference")
+        return run.failure_margin
     a = jax.numpy.asarray(10.0)
     return (lambda a: jax.jvp(margin, (a,), (jax.numpy.ones_like(a),))), (a,)
 

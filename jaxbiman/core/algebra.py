@@ -181,6 +181,13 @@ def from_rows(rows, like):
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
+def columns(M):
+    """The columns of a matrix, as a list of vectors in its layout."""
+    if isinstance(M, Vec):
+        return [Vec(row[j] for row in M) for j in range(len(M[0]))]
+    return [M[:, j] for j in range(M.shape[-1])]
+
+
 def rotation_error(R, R_ref):
     """Rotation error (3,) rad of R relative to R_ref (rotations (3, 3), same frame): vee of
     the skew part of R R_ref^T, the rotation vector for small errors, consistent with the

@@ -76,7 +76,7 @@ class Scenario:
         vibration: internal vibration, eqs. (24)-(25); any
             :class:`~jaxbiman.models.disturbance.ObjectDisturbance`.
         push: external push, eqs. (29)-(31); any
-        :class:`~jaxbiman.models.disturbance.ArmDisturbance`.
+            :class:`~jaxbiman.models.disturbance.ArmDisturbance`.
         controller: gains of eqs. (14)-(35).
         limits: instability bounds.
         sensors: joint sensors (:class:`~jaxbiman.models.hardware.Sensors`: quantisation, noise,

@@ -176,7 +176,7 @@ class Log(NamedTuple):
     ball_position: jax.Array  # (N, 3) m
     alive: jax.Array  # (N,) bool, state at t was live
     failure: jax.Array  # (N,) int32, failure code after the step
-    margin: jax.Array  # (N,) the step's failure margin (failure.detect), <= 0 where it fails
+    failure_margin: jax.Array  # (N,) the step's failure margin (failure.detect), <= 0: fails
 
 
 # --------------------------------------------------------------------------- the stages
@@ -334,7 +334,7 @@ def check_failure(be: Backend, p: Prepared, state: SimState, candidate, e_x, t):
     """Drop and instability checks after the period (``failure.detect``), then freezing: after
     an instability the last state within the limits is kept. ``candidate`` is (q, qd, ball,
     control, hardware) after the period; the new state's reference is set by the caller.
-    Returns ``(new_state, margin)``, the margin of the step's checks."""
+    Returns ``(new_state, failure_margin)``, the failure margin of the step's checks."""
     # the physics' outputs and the verdict are materialised once: the verdict is consumed by
     # every state value; the controller's state was materialised by its stage
     q_new, qd_new, ball_new = be.cut(candidate[:3])
@@ -347,7 +347,7 @@ def check_failure(be: Backend, p: Prepared, state: SimState, candidate, e_x, t):
     return state._replace(q=q, qd=qd, ball=ball, control=ctrl, hardware=hw, alive=v.alive,
                           failure=jnp.where(v.failed_now, v.code, state.failure),
                           failure_time=jnp.where(v.failed_now, t + p.dt,
-                                                 state.failure_time)), v.margin
+                                                 state.failure_time)), v.failure_margin
 
 
 class Records(NamedTuple):
@@ -368,7 +368,7 @@ class Records(NamedTuple):
     torques: control.Torques
     applied: object  # the torque the actuators applied
     f_hand: object  # the ball's force on each hand
-    margin: object  # () the step's failure margin
+    failure_margin: object  # () the step's failure margin
 
 
 def log_row(be: Backend, p: Prepared, state: SimState, new: SimState, r: Records) -> Log:
@@ -388,7 +388,7 @@ def log_row(be: Backend, p: Prepared, state: SimState, new: SimState, r: Records
         tau_applied=r.applied, q_sensed=r.q_m, qd_sensed=r.qd_m, tau_basic=r.torques.basic,
         tau_task=r.torques.task, tau_joint=r.torques.joint, hand_force=r.f_hand,
         hand_distance=r.distance, ball_position=state.ball.position, alive=state.alive,
-        failure=new.failure, margin=r.margin)
+        failure=new.failure, failure_margin=r.failure_margin)
 
 
 def control_step(be: Backend, p: Prepared, state: SimState, k):
@@ -425,11 +425,12 @@ def control_step(be: Backend, p: Prepared, state: SimState, k):
                                                   coriolis)
     memory = hardware.HardwareState(sensor_memory, actuator_memory)
     with scope("check_failure"):
-        new, margin = check_failure(be, p, state, (q_new, qd_new, ball_new, ctrl_new, memory),
-                                    true_e_x, t)
+        new, failure_margin = check_failure(be, p, state,
+                                            (q_new, qd_new, ball_new, ctrl_new, memory),
+                                            true_e_x, t)
     new = new._replace(reference=ref.q_next)
     with scope("log_row"):
         row = log_row(be, p, state, new, Records(
             t, q_m, qd_m, ref, sensed, err, x_ref, xd_ref, true_e_x, distance, ctrl_new,
-            torques, applied, f_hand, margin))
+            torques, applied, f_hand, failure_margin))
     return new, row

@@ -74,7 +74,8 @@ class Controller:
 
     Attributes:
         kappa: () sliding-error weight kappa in eps = ed + kappa e, 1/s (eq. (27): 20).
-        margin: (n,) diagonal of the stability margin L, eq. (28): [5, 10, 20, 1, 1, 1].
+        margin: (n,) diagonal of the stability margin L, eq. (28): [5, 10, 20, 1, 1, 1] (the
+            gain L, the paper's name; a run's distance to failure is ``Summary.failure_margin``).
         task: task-space law, eq. (20) (zero gains switch it off); any
             :class:`~jaxbiman.models.adaptation.Law`.
         joint: joint-space law, eqs. (17)/(32) (zero gains switch it off); any ``Law``.
@@ -193,11 +194,12 @@ def step(ctrl: Controller, state: ControllerState, err: Errors, mass, coriolis_r
     """
     task = ctrl.task.update(state.task, err.e_x, err.ed_x, err.eps_x, dt)  # eq. (20)
     joint = ctrl.joint.update(state.joint, err.e, err.ed, err.eps, dt)  # eq. (32)
+    # the stability margin L of eq. (28) (``Controller.margin``, the paper's name) times eps
     if ctrl.margin_space == "joint":
-        margin = ctrl.margin * err.eps
+        l_eps = ctrl.margin * err.eps
     else:  # 'task': J^T L eps_x (PAPER_NOTES 10)
-        margin = mtv(jac_world, ctrl.margin * err.eps_x)
-    basic = mv(mass, qdd_ref) + coriolis_ref + gravity - margin  # eq. (14)
+        l_eps = mtv(jac_world, ctrl.margin * err.eps_x)
+    basic = mv(mass, qdd_ref) + coriolis_ref + gravity - l_eps  # eq. (14)
     tau_x = mtv(jac_world, ctrl.task.force(task, err.e_x, err.ed_x))  # eqs. (21)-(22)
     tau_j = ctrl.joint.force(joint, err.e, err.ed)  # eqs. (15), (33)
     total = basic + tau_x + tau_j  # eq. (23) / (26) / (34)

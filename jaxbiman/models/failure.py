@@ -8,9 +8,8 @@ Each check also gives a *margin*, the step's distance to failure as a fraction o
 ``min(1 - d / 2r, 1 - max|qd| / qd_max, 1 - ||x - x*|| / e_max)`` (d: hand distance after the
 step). It is positive while the step holds and <= 0 on the step that fails, and, being a hard
 minimum of continuous functions of the state, continuous in every parameter across the boundary
-(``Summary.margin`` takes its minimum over the live steps; :mod:`jaxbiman.studies.boundaries` finds
-its
-root). A non-finite state has margin -1.
+(``Summary.failure_margin`` takes its minimum over the live steps;
+:mod:`jaxbiman.studies.boundaries` finds its root). A non-finite state has margin -1.
 """
 
 from __future__ import annotations
@@ -53,7 +52,7 @@ class Verdict(NamedTuple):
     alive: jax.Array  # bool: alive after the step
     failed_now: jax.Array  # bool: this step failed
     code: jax.Array  # int32: DROPPED or UNSTABLE (meaningful where failed_now)
-    margin: jax.Array  # float: distance to failure, fraction of the limit (<= 0 where failing)
+    failure_margin: jax.Array  # float: distance to failure, fraction of the limit (<= 0: fails)
 
 
 def detect(limits: Limits, radius, alive, state, qd, hands, e_x) -> Verdict:

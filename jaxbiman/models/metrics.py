@@ -2,8 +2,7 @@
 
 One definition serves both paths: :func:`summarise` folds :func:`update` over a stored
 :class:`~jaxbiman.engine.simulate.Log`; :func:`jaxbiman.engine.simulate.evaluate` folds the same
-update inside
-the rollout's scan without storing the log. Only rows whose state was live count.
+update inside the rollout's scan without storing the log. Only rows whose state was live count.
 
 Effort is never defined in the paper (PAPER_NOTES 15): ``effort`` is the integral of
 ||tau_u||^2 dt, ``adaptive_effort`` the same for the adaptive terms alone (tau_x + tau_j).
@@ -55,7 +54,7 @@ class Accumulator(NamedTuple):
     max_speed: jax.Array  # () max |qd| over both arms' joints, rad/s
     failure: jax.Array  # () int32
     failure_time: jax.Array  # () s
-    margin: jax.Array  # () min of the live steps' failure margins
+    failure_margin: jax.Array  # () min of the live steps' failure margins
 
 
 #: a metric's own dimensions after any condition axes: per arm, per arm and task-space
@@ -100,7 +99,7 @@ class Summary:
             drops at 2r).
         max_joint_speed: () largest |qd| of any joint while live, rad/s (the limit is
             ``Scenario.limits.max_joint_speed``).
-        margin: () the failure margin, dimensionless: the minimum over the live steps (the
+        failure_margin: () the failure margin, dimensionless: the minimum over the live steps (the
             failing one included) of ``min(1 - d/2r, 1 - max|qd|/qd_max,
             1 - ||x - x*||/e_max)`` (:mod:`jaxbiman.models.failure`). In (0, 1] while the run holds,
             <= 0 when it fails, continuous in the parameters across the boundary; a hard
@@ -129,7 +128,7 @@ class Summary:
     duration_s: jax.Array = metric(())
     max_hand_distance_m: jax.Array = metric(())
     max_joint_speed: jax.Array = metric(())
-    margin: jax.Array = metric(())
+    failure_margin: jax.Array = metric(())
 
     def __getitem__(self, key: str):
         return getattr(self, key)
@@ -156,7 +155,7 @@ def init(n: int, dtype=float) -> Accumulator:
         peak_k=z6, sum_k=z6, peak_d=z6, sum_d=z6, peak_f=z6, sum_f=z6, peak_kj=zn, peak_dj=zn,
         effort=z2, adaptive_effort=z2, max_distance=zero, max_speed=zero,
         failure=jnp.array(0, jnp.int32), failure_time=jnp.array(jnp.nan, dtype),
-        margin=jnp.ones((), dtype))
+        failure_margin=jnp.ones((), dtype))
 
 
 def update(acc: Accumulator, row) -> Accumulator:
@@ -196,7 +195,8 @@ def update(acc: Accumulator, row) -> Accumulator:
         max_speed=keep_max(acc.max_speed, max_all(abs(row.qd))),
         failure=jnp.where(first_failure, row.failure, acc.failure),
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
-        margin=where(live, minimum(acc.margin, row.margin), acc.margin),
+        failure_margin=where(live, minimum(acc.failure_margin, row.failure_margin),
+                             acc.failure_margin),
     )
 
 
@@ -226,7 +226,7 @@ def finalize(acc: Accumulator) -> Summary:
         duration_s=acc.time,
         max_hand_distance_m=acc.max_distance,
         max_joint_speed=acc.max_speed,
-        margin=acc.margin,
+        failure_margin=acc.failure_margin,
     )
 
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from ..arms import robot
-from ..core.algebra import dot, from_rows, mtv, mv
+from ..core.algebra import columns, dot, from_rows, mtv, mv
 from ..core.fields import choice, param
 from ..core.linalg import cho_solve, cholesky
 
@@ -120,6 +120,18 @@ def jacobian_rate(J, qd):
         w = add(w, scale(qd[i], axis[i]))
         cols.append(add(cross(w, lin[i]), cross(axis[i], later[i])) + cross(w, axis[i]))
     return [[cols[i][r] for i in range(n)] for r in range(6)]
+
+
+def jacobian_inverse(J, gram_factor, redundancy: Redundancy):
+    """``(solve, rates)`` of the joint reference step, in either engine's algebra: for n = 6,
+    ``solve(x) = J^-1 x`` through the normal equations J^T J (SPD; cond(J) ~ 8 on the path)
+    and ``rates`` None; for n > 6, :func:`redundant_solvers`' J# and rates. ``J``: (6, n);
+    ``gram_factor`` as for :func:`redundant_solvers` (the engine's SPD factorisation)."""
+    cols = columns(J)
+    if len(cols) == 6:
+        normal = gram_factor([[dot(u, w) for w in cols] for u in cols])  # J^T J
+        return (lambda x: normal(mtv(J, x))), None
+    return redundant_solvers(J, gram_factor, redundancy)
 
 
 def redundant_solvers(J, gram_factor, redundancy: Redundancy):
@@ -249,18 +261,14 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
     pose_err = jnp.concatenate([p0 + Rb.T @ p_ref - p_ee,
                                 -robot.rotation_error(frames[-1, :3, :3], R0)])
     check_joints(arm.n)
-    null = None
-    if arm.n == 6:  # J^-1 through the normal equations J^T J (SPD; cond(J) ~ 8 on the path)
-        factor = cholesky(jnp.sum(J[:, :, None] * J[:, None, :], axis=0))
-        solve = lambda x: cho_solve(factor, mtv(J, x))
-    else:
-        def gram_factor(A):
-            factor = cholesky(jnp.stack([jnp.stack(r) for r in A]))
-            return lambda b: cho_solve(factor, b)
 
-        solve, rates = redundant_solvers(J, gram_factor, Redundancy() if redundancy is None
-                                         else redundancy)
-        null = (rates, q_pred if posture is None else posture)
+    def gram_factor(A):
+        factor = cholesky(jnp.stack([jnp.stack(r) for r in A]))
+        return lambda b: cho_solve(factor, b)
+
+    solve, rates = jacobian_inverse(J, gram_factor,
+                                    Redundancy() if redundancy is None else redundancy)
+    null = None if rates is None else (rates, q_pred if posture is None else posture)
     return resolved_rates(q_pred, solve, lambda w: robot.jacobian_rate_times(frames, w),
                           pose_err, jnp.concatenate([Rb.T @ v, zeros]),
                           jnp.concatenate([Rb.T @ a, zeros]), dt, null)

@@ -1,7 +1,7 @@
 """The success boundary: the critical value of one parameter at which a run starts to fail.
 
 A disturbance study asks for the largest push or vibration each controller survives, at each
-frequency. :func:`boundary` finds it as the root of ``Summary.margin`` (positive while a run
+frequency. :func:`boundary` finds it as the root of ``Summary.failure_margin`` (positive while a run
 holds, <= 0 when it fails, continuous across the boundary; :mod:`jaxbiman.models.failure`) along one
 scalar parameter, for every point of a grid of other parameters at once: each iteration is one
 batched rollout of the margin and its derivative along the parameter (forward mode,
@@ -67,8 +67,8 @@ class Boundary:
             kept inside [holds, fails]; nan unless ``status == 'found'``.
         holds: (N,) largest evaluated value that holds (lo if none).
         fails: (N,) smallest evaluated value that fails (hi if none).
-        margin: (N,) ``Summary.margin`` at ``holds`` (at lo where ``below``); slope: (N,) its
-            derivative along.
+        failure_margin: (N,) ``Summary.failure_margin`` at ``holds`` (at lo where
+            ``below``); slope: (N,) its derivative along.
         status: (N,) one of :data:`STATUSES`.
         jump: (N,) bool, a found point not crossed continuously: a continuous crossing's
             margin at ``holds`` falls towards the failure (towards ``fails``, larger values of
@@ -95,7 +95,7 @@ class Boundary:
     critical: np.ndarray
     holds: np.ndarray
     fails: np.ndarray
-    margin: np.ndarray
+    failure_margin: np.ndarray
     slope: np.ndarray
     status: np.ndarray
     jump: np.ndarray
@@ -120,7 +120,7 @@ class Boundary:
                 "jump" if self.jump[i] else "continuous")
             lines.append(f"{cells}  {self.critical[i]:11.4g} {self.holds[i]:11.4g} "
                          f"{self.fails[i]:11.4g} {self.status[i]:>8} {self.rollouts[i]:8d} "
-                         f"{self.margin[i]:12.3g} {crossing}")
+                         f"{self.failure_margin[i]:12.3g} {crossing}")
         lines.append(f"{int(self.rollouts.sum())} rollouts advanced the points; "
                      f"{self.batched_rollouts} run in {self.iterations + 1} batched calls, "
                      f"{self.seconds:.1f} s ({self.compile_seconds:.1f} s compiling, "
@@ -182,7 +182,7 @@ def _checked_search(bracket, tol, max_iter):
 
 def _margins(in_axes, along: str, engine: str):
     """``(batched, x) -> (N,) margins`` of the N points of ``batched`` with ``along`` = x."""
-    run = jax.vmap(lambda sc: evaluate(sc, engine=engine).margin, in_axes=(in_axes,))
+    run = jax.vmap(lambda sc: evaluate(sc, engine=engine).failure_margin, in_axes=(in_axes,))
     return lambda batched, x: run(set_path(batched, along, x))
 
 
@@ -282,7 +282,7 @@ def trace_crossings(margin, n: int, bracket, tol, max_iter: int = 40, progress=N
     # its tangent at holds reaches zero within twice the final bracket; nan slopes are jumps
     continuous = (s_h < 0) & (m_h <= -2 * s_h * (fails - holds))
     jump = (status == "found") & ~continuous
-    return dict(critical=critical, holds=holds, fails=fails, margin=m_h, slope=s_h,
+    return dict(critical=critical, holds=holds, fails=fails, failure_margin=m_h, slope=s_h,
                 status=status, jump=jump, rollouts=rollouts, iterations=iterations)
 
 

@@ -93,8 +93,7 @@ def tune_cma_runs(objective: RobustObjective, *, generations: int = 20,
     at ``sigma_max`` (evosax's ``std_max``; an initial step above it starts at it).
 
     Returns one :class:`~jaxbiman.studies.tuning.TuneResult` per run whose ``cost`` is the cost at
-    the
-    initial gains, then the best cost found after each generation, and whose ``scenario`` has
+    the initial gains, then the best cost found after each generation, and whose ``scenario`` has
     the best gains; ``trace`` holds each generation's mean cost (``population_mean``) and step
     size (``sigma``).
     """

@@ -637,8 +637,7 @@ class RobustObjective:
 
     def summaries(self, theta: dict, train: dict | None = None) -> Summary:
         """The (B,)-batched :class:`~jaxbiman.models.metrics.Summary` of the rollouts at the
-        log-gains
-        ``theta`` on the training conditions (``train`` as for :meth:`cost`)."""
+        log-gains ``theta`` on the training conditions (``train`` as for :meth:`cost`)."""
         batched, in_axes = self._training(train)
         return jax.vmap(lambda sc: evaluate(sc, engine=self.engine, checkpoint=self.checkpoint),
                         in_axes=(in_axes,))(with_log_gains(batched, theta))

@@ -89,8 +89,7 @@ def compare(objective: RobustObjective, heldout: dict, *, steps: int = 30,
     ``heldout`` (``{group: {path: (N,) values}}``, or one ``{path: values}`` set).
 
     Returns a dict: ``gradient``, ``cma`` and ``hybrid``
-    (:class:`~jaxbiman.studies.tuning.TuneResult`
-    or None),
+    (:class:`~jaxbiman.studies.tuning.TuneResult` or None),
     ``timing`` (:func:`measure_backward_cost`, or ``{"backward_cost": given}``),
     ``equal_budget`` (forward-step equivalents of the gradient run, and CMA-ES's best cost
     within it) and ``heldout`` (``{group: heldout_table}`` of the paper gains, the gradient's,
@@ -445,8 +444,7 @@ def hybrid_runs(objective: RobustObjective, *, budget: float, backward_cost: flo
     """Gradient first, then CMA-ES: R runs of :func:`~jaxbiman.studies.tuning.descend_runs` on the
     first ``gradient_fraction`` of ``budget`` (forward-step equivalents, a backward step priced
     ``backward_cost``), then :func:`~jaxbiman.studies.cmaes.tune_cma_runs` started at each run's
-    best
-    iterate with step ``sigma``, for the whole generations that fit in the rest.
+    best iterate with step ``sigma``, for the whole generations that fit in the rest.
 
     ``gradient_steps`` (default: what the fraction buys) fixes the gradient's updates; the
     other arguments are those of the two methods, run r using ``learning_rates[r]``,
@@ -880,7 +878,7 @@ def descent_conditions(objective: RobustObjective, theta: dict | None = None,
     _, _, along = descent_line(objective, theta)
     summaries, cost = jax.jit(objective.summaries), jax.jit(objective)
     out = {"t": [float(t) for t in ts], "cost": [], "failure": [], "effort_rate": [],
-           "pose_error_mm": [], "margin": [], "max_joint_speed": []}
+           "pose_error_mm": [], "failure_margin": [], "max_joint_speed": []}
     for t in ts:
         th = jax.tree_util.tree_map(lambda x: x[0], along([t]))
         s = summaries(th)
@@ -888,7 +886,7 @@ def descent_conditions(objective: RobustObjective, theta: dict | None = None,
         out["failure"].append(np.asarray(s.failure).tolist())
         out["effort_rate"].append(np.asarray(jax.vmap(effort_rate)(s)).tolist())
         out["pose_error_mm"].append((np.asarray(s.rms_pose_error_m).mean(-1) * 1e3).tolist())
-        out["margin"].append(np.asarray(s.margin).tolist())
+        out["failure_margin"].append(np.asarray(s.failure_margin).tolist())
         out["max_joint_speed"].append(np.asarray(s.max_joint_speed).tolist())
     return out
 

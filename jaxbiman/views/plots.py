@@ -402,8 +402,7 @@ def fig_tuning_cost(runs: dict, backward_cost: float, equal_budget: float | None
 
 def fig_pareto(rows: list):
     """Error-effort trade-off of :func:`jaxbiman.studies.tuning_study.pareto` rows: mean RMS pose
-    error
-    (mm) against mean effort, after tuning at each effort weight (labelled), and at the start.
+    error (mm) against mean effort, after tuning at each effort weight (labelled), and at the start.
     The line joins only the non-dominated points; a dominated one is drawn hollow."""
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
     done = sorted((r for r in rows if r["tuned"]["mean_error_mm"] is not None),

@@ -9,8 +9,7 @@ code compiles to few scalar kernels.
 
 Neither the models nor the control step are written again here: the step is
 :mod:`jaxbiman.engine.step`'s, and the laws, torques, object, disturbances, physics coupling,
-failure
-checks and metrics are their modules' code (written in :mod:`jaxbiman.core.algebra`), run on
+failure checks and metrics are their modules' code (written in :mod:`jaxbiman.core.algebra`), run on
 :class:`~jaxbiman.core.algebra.Vec`. What the kernels own is layout and scheduling, plus the arm's
 O(n) recursions, an independent second algorithm beside ``jaxbiman.arms.robot`` (a cross-check).
 ``tests/test_kernels.py`` checks the arm kernels equal (<= 1e-12 relative), whole rollouts

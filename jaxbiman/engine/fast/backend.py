@@ -16,11 +16,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ...core.algebra import Vec, concat, merge, mtv, rotation_error, split, vec
+from ...core.algebra import Vec, concat, merge, rotation_error, split, vec
 from ...models import trajectory
 from ..step import Kinematics, Prepared
 from . import arm as K
-from .tuples import cho_solve, cholesky, dot
+from .tuples import cho_solve, cholesky
 from .xla import cut
 
 __all__ = ["PAIR", "Tuples", "prepare", "to_state", "split_tree", "merge_tree"]
@@ -124,18 +124,13 @@ class Tuples:
         pose_err = concat(p0 + p_ref - vec(ch.origins[-1]), -rot_err)
         trajectory.check_joints(k.n)
         zero = Vec(jnp.zeros_like(x) for x in v)
-        null = None
-        if k.n == 6:
-            cols = [[row[j] for row in J] for j in range(k.n)]
-            factor = c(cholesky(c(tuple(tuple(dot(u, w) for w in cols) for u in cols))))
-            solve = lambda x: Vec(cho_solve(factor, tuple(mtv(J, x)), c))  # J^-1 by J^T J
-        else:  # J# and the null-space posture term of trajectory.Redundancy
-            def gram_factor(A):
-                factor = c(cholesky(c(tuple(map(tuple, A)))))
-                return lambda b: Vec(cho_solve(factor, tuple(b), c))
 
-            solve, rates = trajectory.redundant_solvers(J, gram_factor, p.redundancy)
-            null = (rates, posture)
+        def gram_factor(A):  # the SPD factorisation, with the cuts
+            factor = c(cholesky(c(tuple(map(tuple, A)))))
+            return lambda b: Vec(cho_solve(factor, tuple(b), c))
+
+        solve, rates = trajectory.jacobian_inverse(J, gram_factor, p.redundancy)
+        null = None if rates is None else (rates, posture)
         jdot = lambda w: vec(K.jacobian_rate_times(ch, tuple(w)))
         return trajectory.resolved_rates(q_pred, solve, jdot, pose_err, concat(v, zero),
                                          concat(a, zero), p.dt, null)

@@ -3,8 +3,7 @@
 A vector is a tuple of scalars, a matrix a tuple of rows (``A[i][j]``), a rotation a tuple of
 its three *columns* (the DH chain builds columns). ``split``/``merge`` (from
 :mod:`jaxbiman.core.algebra`) convert between arrays and nested :class:`~jaxbiman.core.algebra.Vec`
-at
-the boundary of a kernel; every function here accepts a ``Vec`` where it takes a tuple.
+at the boundary of a kernel; every function here accepts a ``Vec`` where it takes a tuple.
 """
 
 from __future__ import annotations

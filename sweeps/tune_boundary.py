@@ -1,19 +1,19 @@
-"""Tuning for margin: push the hybrid controller's vibration boundary out, then judge the gains
-on held-out measures that no gain redefines.
+"""Tuning for the boundary: push the hybrid controller's vibration boundary out, then judge the
+gains on held-out measures that no gain redefines.
 
 Trained: the 19 log-gains of tune_robust.py (kappa, L, the task law's Q_F and Q_Kx), boxed to
 [1/10, 10] x the paper's, by Adam ascent of J = softmin over f_int in {50, 100} Hz of the
 critical vibration amplitude (relative to the paper gains') - 0.1 x the relative effort of the
 nominal run (hybrid_external, 4.8 s), with the implicit derivative of the traced boundary.
 
-Held out, for the paper gains, the margin-tuned gains and the 18 gain sets of tune_robust.py
+Held out, for the paper gains, the boundary-tuned gains and the 18 gain sets of tune_robust.py
 (docs/tuning/main.json: 9 gradient-descent and 9 CMA-ES runs):
   * the critical vibration amplitude at the training frequencies (every gain set) and at
-    f_int = 200 and 1000 Hz (10 physics substeps; paper, margin-tuned, each method's best);
+    f_int = 200 and 1000 Hz (10 physics substeps; paper, boundary-tuned, each method's best);
   * the same boundary under a harder push (100 N at 5 Hz instead of 50 N at 1 Hz);
   * tune_robust.py's two held-out sets (32 conditions from its training box, 32 beyond it):
-    success rate and RMS pose error (paper, margin-tuned).
-Writes tune_margin.json and tune_margin.md; each stage is saved as it finishes and reloaded.
+    success rate and RMS pose error (paper, boundary-tuned).
+Writes tune_boundary.json and tune_boundary.md; each stage is saved as it finishes and reloaded.
 """
 
 import argparse
@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 import jaxbiman as jb
-from jaxbiman import margin_tuning, progress, tuning
+from jaxbiman import boundary_tuning, progress, tuning
 
 jax.config.update("jax_enable_x64", True)  # the paper's numbers are float64
 jb.use_compilation_cache()  # a re-run loads its compiled programs
@@ -60,20 +60,20 @@ def _critical(sc, freqs, tol, **overrides):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", default=None, help="output folder (default: out/sweeps/"
-                   "tune_margin; with --quick, out/sweeps/tune_margin-quick)")
+                   "tune_boundary; with --quick, out/sweeps/tune_boundary-quick)")
     p.add_argument("--quick", action="store_true",
                    help="1 update, two gain sets, no held-out stages beyond the training "
                         "frequencies (the hybrid's boundary fails late: the horizon stays)")
     p.add_argument("--steps", type=int, default=16, help="Adam updates")
     a = p.parse_args(argv)
-    out = Path(a.out or f"out/sweeps/tune_margin{'-quick' if a.quick else ''}")
+    out = Path(a.out or f"out/sweeps/tune_boundary{'-quick' if a.quick else ''}")
     out.mkdir(parents=True, exist_ok=True)
     show = progress.printer()
     base = jb.paper_scenario("hybrid_external")
     steps = 1 if a.quick else a.steps
 
     def train():
-        r = margin_tuning.tune_margin(base, "vibration.amplitude",
+        r = boundary_tuning.tune_boundary(base, "vibration.amplitude",
                                       {"vibration.frequency": TRAIN_F}, PATHS,
                                       bracket=BRACKET, tol=1.0, steps=steps,
                                       learning_rate=0.1, effort_weight=0.1, progress=show)
@@ -83,7 +83,7 @@ def main(argv=None):
 
     trained = _stage(out, "train", train)
     main = json.loads(Path("docs/tuning/main.json").read_text())
-    sets = {"paper": {}, "margin-tuned": trained["best"]}
+    sets = {"paper": {}, "boundary-tuned": trained["best"]}
     for run in main["runs"]:
         sets[f"{run['method']} draw {run['draw']} seed {run['seed']}"] = run["gains"]
     best_of = {m: min((r for r in main["runs"] if r["method"] == m),
@@ -91,8 +91,8 @@ def main(argv=None):
     best_labels = {m: f"{m} draw {r['draw']} seed {r['seed']}" for m, r in best_of.items()}
     scenario = {k: base.with_gains(g) if g else base for k, g in sets.items()}
     if a.quick:
-        scenario = {k: v for k, v in scenario.items() if k in ("paper", "margin-tuned")}
-    few = ["paper", "margin-tuned"] + ([] if a.quick else sorted(best_labels.values()))
+        scenario = {k: v for k, v in scenario.items() if k in ("paper", "boundary-tuned")}
+    few = ["paper", "boundary-tuned"] + ([] if a.quick else sorted(best_labels.values()))
     show("held out: the boundary at the training frequencies, every gain set ...")
     at_train = _stage(out, "at_train", lambda: {k: _critical(sc, TRAIN_F, 1.0)
                                                  for k, sc in scenario.items()})
@@ -109,7 +109,7 @@ def main(argv=None):
         held = {"paper range (fresh draw)": jb.sample(PAPER_BOX, 32, seed=100),
                 "beyond the box": jb.sample(BEYOND_BOX, 32, seed=101)}
         stages["heldout_sets"] = _stage(out, "heldout_sets", lambda: {
-            name: tuning.heldout_table({k: scenario[k] for k in ["paper", "margin-tuned"]},
+            name: tuning.heldout_table({k: scenario[k] for k in ["paper", "boundary-tuned"]},
                                        conds) for name, conds in held.items()})
         stages["nominal"] = _stage(out, "nominal", lambda: {
             k: {"pose_error_mm": float(1e3 * np.mean(s.rms_pose_error_m)),
@@ -119,9 +119,9 @@ def main(argv=None):
                        for m in best_of} for name in main["runs"][0]["heldout"]}
     doc = {"train": trained, "sets": sets, "best_of": best_labels, **stages,
            "tune_robust_heldout": recorded}
-    (out / "tune_margin.json").write_text(json.dumps(doc, indent=1, default=float))
+    (out / "tune_boundary.json").write_text(json.dumps(doc, indent=1, default=float))
     md = _report(doc, a.quick)
-    (out / "tune_margin.md").write_text(md)
+    (out / "tune_boundary.md").write_text(md)
     print(md)
 
 
@@ -131,7 +131,7 @@ def _row(values):
 
 def _report(doc: dict, quick: bool) -> str:
     t = doc["train"]
-    lines = ["# Tuning for margin", "",
+    lines = ["# Tuning for the boundary", "",
              f"Training: {t['steps']} Adam updates, {t['rollouts']} rollouts, "
              f"{t['seconds']:.0f} s; best iterate {t['best_at']}; critical A_int at "
              f"{TRAIN_F} Hz: {_row(t['critical'][0])} N (paper gains) -> "
@@ -141,7 +141,7 @@ def _report(doc: dict, quick: bool) -> str:
              "| gain set | " + " | ".join(f"{f:g} Hz" for f in TRAIN_F) + " |",
              "|---|" + "---:|" * len(TRAIN_F)]
     at = doc["at_train"]
-    for k in ("paper", "margin-tuned"):
+    for k in ("paper", "boundary-tuned"):
         lines.append(f"| {k} | {_row(at[k]['critical'])} |")
     for method in sorted(doc["best_of"]):
         runs = np.array([v["critical"] for k, v in at.items() if k.startswith(method + " ")],

@@ -5,14 +5,13 @@ The objective, maximised over log-gains theta (boxed, like ``tune_robust``'s):
     J(theta) = softmin_tau( c_i(theta) / c_i(theta0) ) - w (E(theta) / E(theta0) - 1)
 
 with c_i the critical value of ``along`` at the i-th ``across`` point (:func:`~jaxbiman.
-boundaries.boundary`), softmin_tau(z) = -tau log mean exp(-z / tau) (tau -> 0: the worst point;
-a smooth minimum, so every point's gradient counts where they are close), and E the effort of
-``base`` itself (the nominal run), which keeps the gains from buying margin with torque. Its
-gradient is exact up to the trace's tolerance: dc_i/dtheta by the implicit function theorem
+boundaries.boundary`), softmin_tau(z) = -tau log mean exp(-z / tau) (tau -> 0: the worst point; a
+smooth minimum, so every point's gradient counts where they are close), and E the effort of ``base``
+itself (the nominal run), which keeps the gains from buying margin with torque. Its gradient is
+exact up to the trace's tolerance: dc_i/dtheta by the implicit function theorem
 (:func:`~jaxbiman.studies.boundaries.sensitivity`) and dE/dtheta by forward mode. Each step
-re-traces
-the boundary from a bracket around the last critical values (the global bracket where a point
-leaves it).
+re-traces the boundary from a bracket around the last critical values (the global bracket where a
+point leaves it).
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ from ..engine.simulate import evaluate
 from .boundaries import boundary, sensitivity
 from .tuning import log_gains, with_log_gains
 
-__all__ = ["MarginTuneResult", "tune_margin", "softmin"]
+__all__ = ["BoundaryTuneResult", "tune_boundary", "softmin"]
 
 
 def softmin(z, tau: float):
@@ -43,7 +42,7 @@ def softmin(z, tau: float):
 
 
 @dataclasses.dataclass(frozen=True)
-class MarginTuneResult:
+class BoundaryTuneResult:
     """A margin-tuning run.
 
     Attributes:
@@ -85,9 +84,9 @@ def _effort_and_gradient(base: Scenario, paths, dtype):
     return jax.jit(both), flat, unravel
 
 
-def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol=None,
+def tune_boundary(base: Scenario, along: str, across: dict, paths, *, bracket, tol=None,
                 steps: int = 15, learning_rate: float = 0.1, effort_weight: float = 0.1,
-                tau: float = 0.05, box: float = 10.0, progress=None) -> MarginTuneResult:
+                tau: float = 0.05, box: float = 10.0, progress=None) -> BoundaryTuneResult:
     """Adam ascent of the boundary objective J (module doc) over the log-gains at ``paths``.
 
     Args:
@@ -105,7 +104,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
                         ("effort_weight", effort_weight, effort_weight >= 0),
                         ("tau", tau, tau > 0), ("box", box, box > 1)):
         if not ok:
-            raise ValueError(f"tune_margin: {name} = {v!r} is out of range")
+            raise ValueError(f"tune_boundary: {name} = {v!r} is out of range")
     dtype = jnp.result_type(base.q0)
     t0 = time.perf_counter()
     effort_fn, u, unravel = _effort_and_gradient(base, paths, dtype)
@@ -128,7 +127,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
             rollouts += int(res.batched_rollouts)
         if not (res.status == "found").all():
             if k == 0:
-                raise ValueError(f"tune_margin: the boundary of {along} is not inside "
+                raise ValueError(f"tune_boundary: the boundary of {along} is not inside "
                                  f"bracket {bracket} at every point at the initial gains "
                                  f"(status {list(res.status)})")
             break  # a later iterate left the bracket: stop, keeping the best so far
@@ -141,7 +140,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
         history.append({"u": u_now, "critical": c, "effort": e, "objective": objective})
         traces[k] = res
         if progress:
-            progress(f"margin tuning {k}/{steps}: J {objective:.4f}, critical "
+            progress(f"boundary tuning {k}/{steps}: J {objective:.4f}, critical "
                      + ", ".join(f"{x:.4g}" for x in c) + f", effort {e:.4g}")
         if k == steps:
             break
@@ -156,7 +155,7 @@ def tune_margin(base: Scenario, along: str, across: dict, paths, *, bracket, tol
     best_at = int(np.argmax([h["objective"] for h in history]))
     gains = lambda u: {p: np.asarray(jnp.exp(v)).tolist()
                        for p, v in unravel(jnp.asarray(u, dtype)).items()}
-    return MarginTuneResult(
+    return BoundaryTuneResult(
         paths=paths, initial=gains(u0), best=gains(history[best_at]["u"]),
         final=gains(history[-1]["u"]),
         objective=np.array([h["objective"] for h in history]),
