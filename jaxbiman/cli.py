@@ -151,11 +151,10 @@ def _parse_axis(text: str):
 
 
 def _summary_metrics() -> tuple:
-    import dataclasses
 
     from .models.metrics import Summary
 
-    return tuple(f.name for f in dataclasses.fields(Summary))
+    return Summary.names()
 
 
 def _read_json(path, flag: str = "--scenario-file") -> dict:

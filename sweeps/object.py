@@ -3,8 +3,7 @@
 Sweeps ball stiffness k, the springs' natural length l and the hand distance p* for all four
 paper scenarios and prints, for each condition, the squeeze k (l - p*/2) with which the hands
 hold the ball and whether claims (i)-(iv) hold (see jaxbiman.studies.reproduce.claims). The spring
-is
-3-D and isotropic: besides the squeeze along the grasp axis it couples the hands sideways.
+is 3-D and isotropic: besides the squeeze along the grasp axis it couples the hands sideways.
 """
 
 import argparse
@@ -41,7 +40,7 @@ def main(argv=None):
                                  progress=show)
         show.close()
     n = len(res["task_space"]["completed"])
-    keys = [f.name for f in jb.Summary.__dataclass_fields__.values()]
+    keys = jb.Summary.names()
     lines = ["     k      l     p*  squeeze (N)  (i)  (ii) (iii) (iv)  K ratio  D ratio"]
     for i in range(n):
         s = {name: to_json(jb.Summary(**{k: r[k][i] for k in keys})) for name, r in res.items()}

@@ -6,7 +6,8 @@ impedance (no adaptation; Hogan's impedance control) and an error-scheduled impe
 target stiffness and damping fall as a / (1 + b ||eps||^2) and which the state follows with a
 first-order lag. Both run on the reference engine and on the fast engine (``run_sweep``), and
 the two engines give the same numbers. A disturbance is written here too (a chirp), whose
-fields declare the checks that validation makes on them.
+fields declare the checks that validation makes on them, and a metric (the peak force of the
+ball on each hand), folded in the rollouts of both engines and labelled in sweeps.
 """
 
 import dataclasses
@@ -18,7 +19,17 @@ import pytest
 
 import jaxbiman as jb
 from jaxbiman import simulate
-from jaxbiman.core.algebra import diag, dot, maximum, minimum, mv, zeros_like
+from jaxbiman.core.algebra import (
+    apply,
+    diag,
+    dot,
+    maximum,
+    minimum,
+    mv,
+    sum_last,
+    where,
+    zeros_like,
+)
 from jaxbiman.core.fields import param
 from jaxbiman.models.adaptation import AdaptiveState
 
@@ -74,6 +85,25 @@ class ScheduledImpedance:
         return state
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PeakHandForce:
+    """Largest force of the ball on each hand while the run is live, ||F_hand||, N (per arm)."""
+
+    name: str = dataclasses.field(default="peak_hand_force_n", metadata=dict(static=True))
+    dims: tuple = dataclasses.field(default=("arm",), metadata=dict(static=True))
+
+    def init(self, n, dtype):
+        return jnp.zeros(2, dtype)
+
+    def update(self, acc, row):
+        force = apply(jnp.sqrt, sum_last(row.hand_force**2))  # (2,)
+        return where(row.alive, maximum(acc, force), acc)
+
+    def value(self, acc):
+        return acc
+
+
 SHORT = 150
 
 
@@ -117,21 +147,84 @@ def test_constant_impedance_with_zero_gains_is_the_no_adaptation_study():
     np.testing.assert_allclose(np.asarray(a.x), np.asarray(b.x), rtol=0, atol=1e-14)
 
 
-def test_a_user_law_runs_in_run_sweep_on_the_fast_engine_and_sweeps_its_own_leaves():
+def test_a_user_law_runs_in_run_sweep_on_the_fast_engine_and_sweeps_its_own_leaves(tmp_path):
+    """The user's law, swept over its own leaf on the fast engine, with the user's metric: both
+    equal the reference engine's evaluate condition by condition."""
     sc = _scenarios()["scheduled"].replace(n_steps=60)
     axes = {"vibration.amplitude": [0.0, 10.0], "controller.task.b": [1.0, 30.0]}
-    res = jb.run_sweep(sc, axes, engine="fast", chunk=4)
+    mine = (PeakHandForce(),)
+    res = jb.run_sweep(sc, axes, engine="fast", chunk=4, metrics=mine, out=tmp_path / "sweep")
     for i, (amp, b) in enumerate([(a, b) for a in axes["vibration.amplitude"]
                                   for b in axes["controller.task.b"]]):
         one = dataclasses.replace(sc.controller.task, b=jnp.asarray(b))
         ref = jb.evaluate(sc.replace(vibration__amplitude=amp, controller__task=one),
-                          engine="reference")
+                          engine="reference", metrics=mine)
         np.testing.assert_allclose(res["rms_pose_error_m"][i], ref.rms_pose_error_m,
                                    rtol=1e-10)
         np.testing.assert_allclose(res["peak_stiffness_diag"][i], ref.peak_stiffness_diag,
                                    rtol=1e-10)
+        np.testing.assert_allclose(res["peak_hand_force_n"][i], ref["peak_hand_force_n"],
+                                   rtol=1e-10)
     # b moves the outcome: the schedule is live in the fast engine
     assert not np.allclose(res["peak_stiffness_diag"][0], res["peak_stiffness_diag"][1])
+    # the vibration moves the user's metric, which is labelled by the dims it declares
+    force = res.grid("peak_hand_force_n")
+    assert force.shape == (2, 2, 2) and np.all(force[1] > force[0] + 1.0)
+    assert res.to_xarray()["peak_hand_force_n"].dims == (
+        "vibration.amplitude", "controller.task.b", "arm")
+    again = jb.load_sweep(tmp_path / "sweep")
+    np.testing.assert_array_equal(again["peak_hand_force_n"], res["peak_hand_force_n"])
+    assert again.to_xarray()["peak_hand_force_n"].dims[-1] == "arm"
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_user_metric_is_what_its_definition_gives_on_the_log(runs, engine):
+    """Independent of the fold: the peak of ||F_hand|| over the live rows of the stored log,
+    in numpy, against ``summarise`` with the metric, on each engine's log; the built-in
+    metrics do not move when a metric is added."""
+    log, _ = runs["scheduled"][engine]
+    alive = np.asarray(log.alive)
+    want = np.linalg.norm(np.asarray(log.hand_force)[alive], axis=-1).max(axis=0)
+    with_metric = jb.summarise(log, metrics=(PeakHandForce(),))
+    np.testing.assert_allclose(with_metric.extra["peak_hand_force_n"], want, rtol=1e-13)
+    assert want.shape == (2,) and np.all(want > 1.0)
+    plain = jb.summarise(log)
+    for name in plain.keys():
+        np.testing.assert_array_equal(np.asarray(with_metric[name]), np.asarray(plain[name]))
+    assert with_metric.keys()[-1] == "peak_hand_force_n" and plain.extra == {}
+    assert jb.metrics.to_json(jax.tree_util.tree_map(np.asarray, with_metric))[
+        "peak_hand_force_n"] == pytest.approx(want.tolist(), rel=1e-13)
+
+
+@dataclasses.dataclass(frozen=True)
+class Unregistered:
+    name: str = "unregistered"
+    dims: tuple = ()
+
+    def init(self, n, dtype):
+        return jnp.zeros((), dtype)
+
+    def update(self, acc, row):
+        return acc
+
+    def value(self, acc):
+        return acc
+
+
+def test_a_user_metric_that_cannot_run_is_refused_by_name():
+    sc = jb.paper_scenario("task_space", n_steps=SHORT)
+    clash = PeakHandForce(name="rms_tracking_error")
+    with pytest.raises(ValueError, match=r"metrics\[0\] \('rms_tracking_error'\): the name "
+                                         r"'rms_tracking_error' is taken \(a Summary field\)"):
+        jb.evaluate(sc, metrics=(clash,))
+    with pytest.raises(ValueError, match=r"the name 'peak_hand_force_n' is taken \(two metrics"):
+        jb.run_sweep(sc, {"vibration.amplitude": [0.0]}, metrics=(PeakHandForce(),) * 2)
+    with pytest.raises(ValueError, match=r"dims must be a tuple of str"):
+        jb.evaluate(sc, metrics=(PeakHandForce(dims="arm"),))
+    with pytest.raises(ValueError, match=r"Unregistered is not a registered pytree"):
+        jb.evaluate(sc, metrics=(Unregistered(),))
+    with pytest.raises(ValueError, match=r"a metric's name must be an identifier"):
+        jb.evaluate(sc, metrics=(PeakHandForce(name="peak force"),))
 
 
 def test_a_user_law_declared_with_param_is_validated_by_the_walk():

@@ -548,7 +548,7 @@ def test_sweep_result_to_xarray(labelled):
     # each metric's own dimensions are the ones it declares, and match its values' shape
     from jaxbiman.models.metrics import Summary
 
-    for name in Summary.__dataclass_fields__:
+    for name in Summary.names():
         assert ds[name].dims == labelled.dims + Summary.dims(name), name
     assert Summary.dims("peak_joint_damping_diag") == ("arm", "joint")
     with pytest.raises(ValueError, match="declares dimensions \\('arm',\\), but its values"):

@@ -7,10 +7,9 @@ formulation), ``'fast'`` on :mod:`jaxbiman.engine.fast.backend` (tuples of scala
 vectorise under ``vmap``). Both give the same numbers to round-off (``tests/test_kernels.py``).
 
 With ``Scenario.sensors`` the controller works on the measured (q, qd)
-(:mod:`jaxbiman.models.hardware`)
-and the physics computes its own kinematics at the true state; with ``Scenario.actuators`` the
-physics gets the delayed, lagged and limited torque (``Log.tau_applied``). Without them (the
-default) both are the paper's ideal loop, unchanged.
+(:mod:`jaxbiman.models.hardware`) and the physics computes its own kinematics at the true state;
+with ``Scenario.actuators`` the physics gets the delayed, lagged and limited torque
+(``Log.tau_applied``). Without them (the default) both are the paper's ideal loop, unchanged.
 
 Failure is data, not an exception: the ball is *dropped* when the hands are 2r apart; a run is
 *unstable* when its state turns non-finite or leaves ``scenario.limits``. Both are detected inside
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 from ..core.trees import is_concrete, is_vmapped
 from ..models import control, hardware, metrics
 from ..models.failure import FAILURE_NAMES
+from ..models.metrics import Summary, check_metrics
 from ..models.payload import BallState
 from .arrays import Arrays, prepare
 from .fast import backend as fast
@@ -114,22 +114,24 @@ def _segmented_scan(body, carry, xs, every: int):
     return segment(carry, xs[whole:]) if whole < n else carry
 
 
-def _evaluate(sc: Scenario, checkpoint: bool | int = False, engine: str = "fast"):
-    """Summary of a rollout; ``checkpoint`` rematerialises each step in the backward pass
-    (``jax.checkpoint`` on the scan body), trading recomputation for gradient memory; an int
-    k >= 2 also checkpoints segments of k steps (:func:`_segmented_scan`)."""
-    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0))
+def _evaluate(sc: Scenario, extra=(), checkpoint: bool | int = False, engine: str = "fast"):
+    """Summary of a rollout, with the user's metrics ``extra``; ``checkpoint`` rematerialises
+    each step in the backward pass (``jax.checkpoint`` on the scan body), trading recomputation
+    for gradient memory; an int k >= 2 also checkpoints segments of k steps
+    (:func:`_segmented_scan`)."""
+    acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0), extra)
+    fold = lambda acc, row: metrics.update(acc, row, extra)
     if engine == "reference":
         p = prepare(sc)
 
         def body(carry, k):
             state, acc = carry
             state, row = control_step(Arrays, p, state, k)
-            return (state, metrics.update(acc, row)), None
+            return (state, fold(acc, row)), None
 
         carry0 = (initial_state(sc), acc0)
     else:
-        body, carry0 = _fast_scan(sc, lambda row, acc: (metrics.update(acc, row), None),
+        body, carry0 = _fast_scan(sc, lambda row, acc: (fold(acc, row), None),
                                   fast.split_tree(acc0), initial_state(sc))
     if checkpoint or engine != "reference":
         # the fast kernels always rematerialise: their reverse mode then compiles and runs
@@ -142,7 +144,7 @@ def _evaluate(sc: Scenario, checkpoint: bool | int = False, engine: str = "fast"
     acc = carry[-1]
     if engine != "reference":
         acc = fast.merge_tree(acc)
-    return metrics.finalize(acc)
+    return metrics.finalize(acc, extra)
 
 
 _rollout_jit = jax.jit(_rollout, static_argnames=("engine",))
@@ -163,8 +165,8 @@ def rollout(scenario: Scenario, *, return_state: bool = False, engine: str = "au
     return (log, final) if return_state else log
 
 
-def evaluate(scenario: Scenario, *, checkpoint: bool | int = False,
-             engine: str = "auto") -> metrics.Summary:
+def evaluate(scenario: Scenario, *, checkpoint: bool | int = False, engine: str = "auto",
+             metrics: tuple = ()) -> Summary:
     """Simulate a scenario and return only its :class:`~jaxbiman.models.metrics.Summary`.
 
     Same numbers as ``summarise(rollout(scenario))`` but keeps no time series, so memory does not
@@ -177,7 +179,9 @@ def evaluate(scenario: Scenario, *, checkpoint: bool | int = False,
     least near k = sqrt(n), for one more forward pass). ``engine`` is one of
     :data:`ENGINES`; the fast engine always checkpoints (its gradient compiles slowly, the
     reference's several times faster: for gradients of one scenario, or where compile time
-    matters, use ``engine='reference'``; see docs/PERFORMANCE.md).
+    matters, use ``engine='reference'``; see docs/PERFORMANCE.md). ``metrics``: the user's own
+    (:class:`~jaxbiman.models.metrics.Metric`), folded in the same scan; their values are in
+    ``Summary.extra``.
     """
     engine = _choose_engine(engine, scenario)
     if isinstance(checkpoint, bool) or checkpoint is None:
@@ -187,4 +191,5 @@ def evaluate(scenario: Scenario, *, checkpoint: bool | int = False,
                          f"steps), got {checkpoint!r}")
     if is_concrete(scenario):
         validate(scenario)
-    return _evaluate_jit(scenario, checkpoint=checkpoint, engine=engine)
+    extra = check_metrics(metrics)
+    return _evaluate_jit(scenario, extra, checkpoint=checkpoint, engine=engine)

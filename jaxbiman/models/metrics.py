@@ -6,12 +6,16 @@ update inside the rollout's scan without storing the log. Only rows whose state 
 
 Effort is never defined in the paper (PAPER_NOTES 15): ``effort`` is the integral of
 ||tau_u||^2 dt, ``adaptive_effort`` the same for the adaptive terms alone (tau_x + tau_j).
+
+A user's own metric is a :class:`Metric`, defined anywhere and passed to ``evaluate``,
+``summarise`` or ``run_sweep`` (``metrics=(...)``): its value arrives in ``Summary.extra`` and
+under its name in sweeps, labelled by the dimensions it declares (docs/EXTENDING.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -21,7 +25,8 @@ from ..core.algebra import apply, max_all, maximum, minimum, safe_sqrt, sum_last
 from .failure import FAILURE_NAMES
 
 __all__ = ["Summary", "Accumulator", "FAILURE_NAMES", "ORIENTATION_WEIGHT", "init", "update",
-           "finalize", "summarise", "safe_sqrt", "to_json", "metric", "ARM", "TASK", "JOINT"]
+           "finalize", "summarise", "safe_sqrt", "to_json", "metric", "ARM", "TASK", "JOINT",
+           "Metric", "check_metrics"]
 
 #: m/rad: how much a radian of hand orientation error counts against a metre of position error
 #: in ``Summary.rms_pose_error_m`` (1 mrad weighs as 0.1 mm). A fixed constant, so that no gain
@@ -55,11 +60,73 @@ class Accumulator(NamedTuple):
     failure: jax.Array  # () int32
     failure_time: jax.Array  # () s
     failure_margin: jax.Array  # () min of the live steps' failure margins
+    extra: tuple = ()  # the running states of the user's metrics (:class:`Metric`), in order
 
 
 #: a metric's own dimensions after any condition axes: per arm, per arm and task-space
 #: component, per arm and joint
 ARM, TASK, JOINT = ("arm",), ("arm", "component"), ("arm", "joint")
+
+
+class Metric(Protocol):
+    """A user's own metric, folded over the log rows inside the rollout like the built-in ones.
+
+    Any registered pytree (``jax.tree_util.register_dataclass``, like a law) with:
+
+    * ``name``: a static str, the key of its value in ``Summary.extra`` and in sweeps (not a
+      :class:`Summary` field's name);
+    * ``dims``: a static tuple of the names of its value's dimensions (``()``, :data:`ARM`,
+      :data:`TASK`, :data:`JOINT` or names of its own), which label it in sweep results;
+    * ``init(n, dtype)``: its running state before the first row (arrays; arms on the leading
+      axis), for arms of n joints;
+    * ``update(acc, row)``: the state after one :class:`~jaxbiman.engine.step.Log` row
+      (unbatched, arms on the leading axis), written in :mod:`jaxbiman.core.algebra`
+      (``where``, ``maximum``, ``sum_last``, ``apply``, operators) so that the fast engine runs
+      it too; count only rows whose state was live (``row.alive``);
+    * ``value(acc)``: its value from the final state, of the shape ``dims`` names.
+
+    Its numeric fields (a threshold, a weight) are pytree leaves, passed to the compiled
+    rollout as arguments.
+    """
+
+    name: str
+    dims: tuple
+
+    def init(self, n: int, dtype): ...
+
+    def update(self, acc, row): ...
+
+    def value(self, acc): ...
+
+
+def check_metrics(metrics) -> tuple:
+    """``metrics`` as a tuple of :class:`Metric`, or a ``ValueError`` naming what is wrong."""
+    metrics = tuple(metrics or ())
+    taken = set(Summary.names())
+    seen = set()
+    for i, m in enumerate(metrics):
+        name = getattr(m, "name", None)
+        where = f"metrics[{i}]" + (f" ({name!r})" if isinstance(name, str) else "")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ValueError(f"{where}: a metric's name must be an identifier str, got "
+                             f"{name!r}")
+        if name in taken or name in seen:
+            raise ValueError(f"{where}: the name {name!r} is taken ("
+                             + ("a Summary field" if name in taken else "two metrics") + ")")
+        seen.add(name)
+        dims = getattr(m, "dims", None)
+        if not isinstance(dims, tuple) or not all(isinstance(d, str) for d in dims):
+            raise ValueError(f"{where}: dims must be a tuple of str (() for a scalar), got "
+                             f"{dims!r}")
+        missing = [k for k in ("init", "update", "value") if not callable(getattr(m, k, None))]
+        if missing:
+            raise ValueError(f"{where}: a metric needs the methods init, update and value; "
+                             f"missing {', '.join(missing)}")
+        if jax.tree_util.tree_leaves(m) == [m]:
+            raise ValueError(f"{where}: {type(m).__name__} is not a registered pytree; "
+                             "declare it with jax.tree_util.register_dataclass (name and dims "
+                             "as static fields)")
+    return metrics
 
 
 def metric(dims=()):
@@ -129,25 +196,36 @@ class Summary:
     max_hand_distance_m: jax.Array = metric(())
     max_joint_speed: jax.Array = metric(())
     failure_margin: jax.Array = metric(())
+    extra: dict = dataclasses.field(default_factory=dict, metadata=dict(dims=None))
 
     def __getitem__(self, key: str):
+        if key in self.extra:
+            return self.extra[key]
+        if key == "extra" or key not in self.__dataclass_fields__:
+            raise KeyError(f"Summary has no metric {key!r}")
         return getattr(self, key)
 
     def keys(self):
-        """Field names, as for a dict."""
-        return [f.name for f in dataclasses.fields(self)]
+        """Metric names, as for a dict: the fields, then the user's metrics (``extra``)."""
+        return [*self.names(), *self.extra]
+
+    @classmethod
+    def names(cls) -> tuple:
+        """The built-in metrics' names (the fields but ``extra``)."""
+        return tuple(f.name for f in dataclasses.fields(cls) if f.name != "extra")
 
     @classmethod
     def dims(cls, name: str) -> tuple:
         """The dimensions that the metric ``name`` declares (:func:`metric`)."""
         field = cls.__dataclass_fields__.get(name)
-        if field is None:
-            raise KeyError(f"Summary has no metric {name!r}")
+        if field is None or name == "extra":
+            raise KeyError(f"Summary has no metric {name!r} (a user's metric declares its own: "
+                           "Metric.dims)")
         return field.metadata["dims"]
 
 
-def init(n: int, dtype=float) -> Accumulator:
-    """Empty accumulator for arms with n joints."""
+def init(n: int, dtype=float, metrics=()) -> Accumulator:
+    """Empty accumulator for arms with n joints (and the user's ``metrics``)."""
     z2, z6, zn = jnp.zeros(2, dtype), jnp.zeros((2, 6), dtype), jnp.zeros((2, n), dtype)
     zero = jnp.zeros((), dtype)
     return Accumulator(
@@ -155,11 +233,12 @@ def init(n: int, dtype=float) -> Accumulator:
         peak_k=z6, sum_k=z6, peak_d=z6, sum_d=z6, peak_f=z6, sum_f=z6, peak_kj=zn, peak_dj=zn,
         effort=z2, adaptive_effort=z2, max_distance=zero, max_speed=zero,
         failure=jnp.array(0, jnp.int32), failure_time=jnp.array(jnp.nan, dtype),
-        failure_margin=jnp.ones((), dtype))
+        failure_margin=jnp.ones((), dtype), extra=tuple(m.init(n, dtype) for m in metrics))
 
 
-def update(acc: Accumulator, row) -> Accumulator:
-    """Fold one log row (a :class:`~jaxbiman.engine.simulate.Log` slice) into the accumulator.
+def update(acc: Accumulator, row, metrics=()) -> Accumulator:
+    """Fold one log row (a :class:`~jaxbiman.engine.simulate.Log` slice) into the accumulator
+    (and into the states of the user's ``metrics``, those of :func:`init`).
 
     Written in :mod:`jaxbiman.core.algebra`: the fast engine folds its rows with the same code."""
     live = row.alive
@@ -197,11 +276,12 @@ def update(acc: Accumulator, row) -> Accumulator:
         failure_time=jnp.where(first_failure, row.t + row.dt, acc.failure_time),
         failure_margin=where(live, minimum(acc.failure_margin, row.failure_margin),
                              acc.failure_margin),
+        extra=tuple(m.update(a, row) for m, a in zip(metrics, acc.extra, strict=True)),
     )
 
 
-def finalize(acc: Accumulator) -> Summary:
-    """Turn running sums into a :class:`Summary`."""
+def finalize(acc: Accumulator, metrics=()) -> Summary:
+    """Turn running sums into a :class:`Summary` (the user's ``metrics`` into ``extra``)."""
     n = jnp.maximum(acc.count, 1.0)
     return Summary(
         completed=acc.failure == 0,
@@ -227,26 +307,29 @@ def finalize(acc: Accumulator) -> Summary:
         max_hand_distance_m=acc.max_distance,
         max_joint_speed=acc.max_speed,
         failure_margin=acc.failure_margin,
+        extra={m.name: m.value(a) for m, a in zip(metrics, acc.extra, strict=True)},
     )
 
 
 @jax.jit
-def _summarise(log) -> Summary:
+def _summarise(log, metrics) -> Summary:
     n = log.q.shape[-1]
-    acc, _ = jax.lax.scan(lambda a, row: (update(a, row), None), init(n, log.q.dtype), log)
-    return finalize(acc)
+    acc, _ = jax.lax.scan(lambda a, row: (update(a, row, metrics), None),
+                          init(n, log.q.dtype, metrics), log)
+    return finalize(acc, metrics)
 
 
-def summarise(log) -> Summary:
+def summarise(log, metrics=()) -> Summary:
     """Per-scenario outcome of a :class:`~jaxbiman.engine.simulate.Log`, as arrays (see
-    :class:`Summary`; the fields of ``summary.json``)."""
-    return _summarise(log)
+    :class:`Summary`; the fields of ``summary.json``), with the user's ``metrics``
+    (:class:`Metric`) in ``Summary.extra``."""
+    return _summarise(log, check_metrics(metrics))
 
 
 def to_json(summary: Summary) -> dict:
     """Plain-Python dict of one (unbatched) summary, failure as null/'dropped'/'unstable'."""
     out = {}
-    for key in summary.keys():
+    for key in summary.keys():  # the fields, then the user's metrics
         value = np.asarray(summary[key])
         if key == "failure":
             out[key] = FAILURE_NAMES[int(value)]

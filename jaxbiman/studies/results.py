@@ -1,10 +1,9 @@
 """Labelled sweep results: named dimensions, coordinates, selection and an xarray view.
 
 :func:`jaxbiman.studies.sweep.run_sweep` returns a :class:`SweepResult`. It is also a read-only
-mapping
-of flat per-condition arrays (``result["rms_tracking_error"]`` is (N, 2), ``result["axis:PATH"]``
-the swept values), so code written against plain dicts keeps working; the labelled views are
-:attr:`SweepResult.dims`, :meth:`SweepResult.grid`, :meth:`SweepResult.sel` and
+mapping of flat per-condition arrays (``result["rms_tracking_error"]`` is (N, 2),
+``result["axis:PATH"]`` the swept values), so code written against plain dicts keeps working; the
+labelled views are :attr:`SweepResult.dims`, :meth:`SweepResult.grid`, :meth:`SweepResult.sel` and
 :meth:`SweepResult.to_xarray`.
 """
 
@@ -26,11 +25,12 @@ SIDES = ("left", "right")  # the labels of the two arms on the "arm" axis
 COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-def metric_dims(name: str, shape: tuple) -> tuple:
+def metric_dims(name: str, shape: tuple, declared: dict | None = None) -> tuple:
     """Names of a metric's own dimensions (after the condition axis), as the metric declares
-    them (:meth:`Summary.dims <jaxbiman.models.metrics.Summary.dims>`), checked against its
-    ``shape``."""
-    dims = Summary.dims(name)
+    them (:meth:`Summary.dims <jaxbiman.models.metrics.Summary.dims>`, or a user's metric in
+    ``declared``, ``{name: dims}``), checked against its ``shape``."""
+    declared = declared or {}
+    dims = tuple(declared[name]) if name in declared else Summary.dims(name)
     if len(dims) != len(shape):
         raise ValueError(f"metric {name!r} declares dimensions {dims}, but its values have "
                          f"shape {tuple(shape)} after the condition axis")
@@ -49,7 +49,8 @@ class SweepResult(Mapping):
         data: Summary field -> (N, ...) per-condition array, in condition order.
         conditions: swept path -> (N, ...) value of every condition.
         scenario: the base scenario, :meth:`~jaxbiman.engine.scenarios.Scenario.to_dict`.
-        meta: jaxbiman version, dtype, engine, chunk size.
+        meta: jaxbiman version, dtype, engine, chunk size; ``metric_dims``, the dimensions
+            the user's metrics declare, where a sweep has any.
     """
 
     axes: dict
@@ -213,7 +214,8 @@ class SweepResult(Mapping):
             values = flat.reshape(self.shape + flat.shape[1:])
             if name == "failure":
                 values = self.failure_names.reshape(self.shape)
-            variables[name] = (self.dims + metric_dims(name, flat.shape[1:]), values)
+            variables[name] = (self.dims + metric_dims(name, flat.shape[1:],
+                                                       self.meta.get("metric_dims")), values)
         coords = {d: self.coords(d) for d in self.dims}
         if not self.product:
             coords.update({k: ("condition", np.asarray(v).reshape(self.n, -1)[:, 0]

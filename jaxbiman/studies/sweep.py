@@ -30,6 +30,7 @@ import numpy as np
 from ..core import executables
 from ..engine.scenarios import Scenario, get_path, set_path, validate
 from ..engine.simulate import evaluate
+from ..models.metrics import check_metrics
 from .results import SweepResult
 
 __all__ = ["grid", "sample", "batched_scenario", "run_sweep", "load_sweep", "SweepResult"]
@@ -150,7 +151,16 @@ def _take(tree, axes, sl):
                                   is_leaf=lambda x: x is None)
 
 
-def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fast") -> str:
+def _metrics_key(metrics: tuple) -> str:
+    """What identifies the user's metrics: their types, static fields and leaves."""
+    h = hashlib.sha256(repr(jax.tree_util.tree_structure(metrics)).encode())
+    for leaf in jax.tree_util.tree_leaves(metrics):
+        h.update(np.asarray(leaf).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fast",
+                 metrics: tuple = ()) -> str:
     h = hashlib.sha256()
     for leaf in jax.tree_util.tree_leaves(base):
         h.update(np.asarray(leaf).tobytes())
@@ -161,6 +171,8 @@ def _fingerprint(base: Scenario, conditions: dict, chunk: int, engine: str = "fa
     h.update(str(chunk).encode())
     if engine != "reference":  # stores written before engines existed came from the reference
         h.update(engine.encode())
+    if metrics:  # (stores without a user's metric keep their fingerprint)
+        h.update(_metrics_key(metrics).encode())
     return h.hexdigest()[:16]
 
 
@@ -319,7 +331,8 @@ def _write_npz(path: Path, arrays: dict) -> None:
 
 
 def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chunk: int = 256,
-              progress=None, product: bool = True, engine: str = "fast") -> SweepResult:
+              progress=None, product: bool = True, engine: str = "fast",
+              metrics: tuple = ()) -> SweepResult:
     """Evaluate ``base`` at every condition of ``axes``; returns a :class:`SweepResult`.
 
     Args:
@@ -341,6 +354,8 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
             then a bar line after each chunk (its ETA excludes compile time); or None.
         engine: ``'fast'`` (the batched kernels, default) or ``'reference'`` (the array step;
             same numbers to round-off), see :data:`jaxbiman.engine.simulate.ENGINES`.
+        metrics: the user's own (:class:`~jaxbiman.models.metrics.Metric`), computed in the
+            same rollouts and kept under their names, labelled by the dimensions they declare.
 
     The result maps every :class:`~jaxbiman.models.metrics.Summary` field to its (N, ...) values per
     condition and ``'axis:PATH'`` to the swept values, and labels them (``dims``, ``grid``,
@@ -352,15 +367,22 @@ def run_sweep(base: Scenario, axes: dict, *, out: str | Path | None = None, chun
         if (len(values) if isinstance(values, (dict, list, tuple)) else np.size(values)) == 0:
             raise ValueError(f"run_sweep: axis {path!r} has no values; an axis needs at least "
                              f"one value")
+    metrics = check_metrics(metrics)
     categorical = {k: _categories(k, v) for k, v in axes.items() if _is_categorical(v)}
     if product:
         _refuse_repeats(axes, categorical)
     if categorical:
         return _categorical_sweep(base, axes, categorical, out=out, chunk=chunk,
-                                  progress=progress, product=product, engine=engine)
+                                  progress=progress, product=product, engine=engine,
+                                  metrics=metrics)
     flat, fp = _numeric_sweep(base, axes, out=out, chunk=chunk, progress=progress,
-                              product=product, engine=engine)
-    return _labelled(base, axes, product, flat, engine, chunk)
+                              product=product, engine=engine, metrics=metrics)
+    return _labelled(base, axes, product, flat, engine, chunk, _declared(metrics))
+
+
+def _declared(metrics: tuple) -> dict:
+    """The dimensions the user's metrics declare, ``{name: [dim, ...]}``."""
+    return {m.name: list(m.dims) for m in metrics}
 
 
 def _version() -> str:
@@ -369,7 +391,9 @@ def _version() -> str:
     return __version__
 
 
-def _labelled(base, axes, product, flat, engine, chunk) -> SweepResult:
+def _labelled(base, axes, product, flat, engine, chunk, declared=None) -> SweepResult:
+    """``base``: the base :class:`Scenario`, or its :meth:`~Scenario.to_dict` (a loaded sweep,
+    whose models may be a user's own, which only their module can rebuild)."""
     conditions = {k[5:]: v for k, v in flat.items() if k.startswith("axis:")}
     data = {k: v for k, v in flat.items() if not k.startswith("axis:")}
     if product:
@@ -377,13 +401,17 @@ def _labelled(base, axes, product, flat, engine, chunk) -> SweepResult:
                      else np.asarray(v, dtype=float)) for k, v in axes.items()}
     else:
         along = dict(conditions)
-    meta = {"jaxbiman": _version(), "engine": engine, "chunk": chunk,
-            "dtype": str(np.asarray(base.q0).dtype)}
+    scenario = base if isinstance(base, dict) else base.to_dict()
+    dtype = str(np.asarray(data["rms_pose_error_m"] if isinstance(base, dict) else base.q0).dtype)
+    meta = {"jaxbiman": _version(), "engine": engine, "chunk": chunk, "dtype": dtype}
+    if declared:
+        meta["metric_dims"] = dict(declared)
     return SweepResult(axes=along, product=product, data=data, conditions=conditions,
-                       scenario=base.to_dict(), meta=meta)
+                       scenario=scenario, meta=meta)
 
 
-def _categorical_sweep(base, axes, categorical, *, out, chunk, progress, product, engine):
+def _categorical_sweep(base, axes, categorical, *, out, chunk, progress, product, engine,
+                       metrics=()):
     """Categorical axes: one numeric sub-sweep per combination of choices, assembled."""
     numeric = {k: v for k, v in axes.items() if k not in categorical}
     if not numeric:
@@ -417,7 +445,8 @@ def _categorical_sweep(base, axes, categorical, *, out, chunk, progress, product
         if progress:
             progress(f"category {', '.join(tag)}: {len(rows)} conditions")
         parts[combo], _ = _numeric_sweep(validate(sub_base), sub_axes, out=sub_out, chunk=chunk,
-                                         progress=progress, product=False, engine=engine)
+                                         progress=progress, product=False, engine=engine,
+                                         metrics=metrics)
         for key, value in parts[combo].items():
             if key not in flat:
                 flat[key] = np.zeros((n,) + np.asarray(value).shape[1:], np.asarray(value).dtype)
@@ -431,16 +460,19 @@ def _categorical_sweep(base, axes, categorical, *, out, chunk, progress, product
         meta = {"categorical": list(categorical), "product": product, "engine": engine,
                 "chunk": chunk, "scenario": base.to_dict(),
                 "axes": {k: np.asarray(v).tolist() for k, v in ordered.items()}}
+        if metrics:
+            meta["metric_dims"] = _declared(metrics)
         _write_atomic(out / "sweep.json", lambda f: f.write(json.dumps(meta, indent=1).encode()))
         _write_npz(out / "results.npz", flat)
-    return _labelled(base, ordered, product, flat, engine, chunk)
+    return _labelled(base, ordered, product, flat, engine, chunk, _declared(metrics))
 
 
 def _safe(text: str) -> str:
     return "".join(c if c.isalnum() or c in "=.,_-" else "_" for c in text)
 
 
-def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product, engine):
+def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product, engine,
+                   metrics=()):
     """The numeric sweep: ``({field: (N, ...)} incl. 'axis:PATH', fingerprint)``."""
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"run_sweep: chunk = {chunk!r} is out of range: allowed int >= 1")
@@ -463,7 +495,7 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
     chunk = max(len(devices), (min(chunk, n) + len(devices) - 1) // len(devices) * len(devices))
     n_chunks = (n + chunk - 1) // chunk
     axis_values = {f"axis:{k}": np.asarray(v) for k, v in conditions.items()}
-    fp = _fingerprint(base, conditions, chunk, engine)
+    fp = _fingerprint(base, conditions, chunk, engine, metrics)
 
     store = None
     if out is not None:
@@ -471,7 +503,8 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
                        {"n_conditions": n, "chunk": chunk, "product": product, "engine": engine,
                         "axes": {k: np.asarray(v).tolist() for k, v in axes.items()},
                         "dtype": str(np.asarray(base.q0).dtype), "jaxbiman": _version(),
-                        "scenario": base.to_dict()},
+                        "scenario": base.to_dict(),
+                        **({"metric_dims": _declared(metrics)} if metrics else {})},
                        write=rank == 0)
         finished = store.load_results()
         if finished is not None:
@@ -505,7 +538,7 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
         if part is None:
             sub = inputs(c)
             if compiled is None:  # compiled once (or reused), timed apart from the run
-                key = ("sweep", engine, executables.axes_key(in_axes))
+                key = ("sweep", engine, executables.axes_key(in_axes), _metrics_key(metrics))
                 size = min(chunk, n)
                 what = (f"the {engine} engine for {size} conditions" + (
                     f" (padded to {chunk}: a multiple of the {len(devices)} devices)"
@@ -515,8 +548,8 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
                     progress(f"reusing {what}, compiled by an earlier call" if reused else
                              f"compiling {what} ...")
                 compiled, seconds = executables.compiled(
-                    jax.vmap(lambda sc: evaluate(sc, engine=engine), in_axes=(in_axes,)), (sub,),
-                    key)
+                    jax.vmap(lambda sc: evaluate(sc, engine=engine, metrics=metrics),
+                             in_axes=(in_axes,)), (sub,), key)
                 if progress and not reused:
                     progress(f"compiled in {seconds:.1f} s")
             t = time.perf_counter()
@@ -525,8 +558,7 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
                 res = jax.device_get(compiled(sub))
             run_seconds += time.perf_counter() - t
             computed += 1
-            part = {f.name: np.asarray(getattr(res, f.name))[: hi - lo]
-                    for f in dataclasses.fields(res)}
+            part = {name: np.asarray(res[name])[: hi - lo] for name in res.keys()}
             if store is not None:
                 store.save_chunk(c, part)
         parts[c] = part
@@ -546,9 +578,9 @@ def _numeric_sweep(base: Scenario, axes: dict, *, out, chunk, progress, product,
 
 def load_sweep(out: str | Path) -> SweepResult:
     """The :class:`SweepResult` of a finished sweep written by :func:`run_sweep` to ``out``
-    (a categorical sweep: the folder given as its ``out``)."""
-    from ..engine.scenarios import Scenario
-
+    (a categorical sweep: the folder given as its ``out``). Its ``scenario`` is the stored
+    dict, which :meth:`Scenario.from_dict <jaxbiman.engine.scenarios.Scenario.from_dict>`
+    rebuilds where every model in it is jaxbiman's."""
     out = Path(out)
     meta_path = out / "sweep.json"
     if not meta_path.exists():
@@ -564,10 +596,10 @@ def load_sweep(out: str | Path) -> SweepResult:
         raise FileNotFoundError(f"{out}: the sweep has not finished (no results.npz); run it "
                                 f"again with the same arguments to resume")
     flat = {k: v for k, v in _read_npz(out / "results.npz").items() if k != "__fingerprint__"}
-    base = Scenario.from_dict(meta["scenario"]) if "scenario" in meta else Scenario()
+    base = meta["scenario"] if "scenario" in meta else Scenario().to_dict()
     axes = {k: np.asarray(v) for k, v in meta["axes"].items()}
     return _labelled(base, axes, meta["product"], flat, meta.get("engine", "reference"),
-                     meta["chunk"])
+                     meta["chunk"], meta.get("metric_dims"))
 
 
 def _read_npz(path: Path) -> dict:
@@ -583,8 +615,6 @@ def _read_npz(path: Path) -> dict:
 
 def _load_categorical(out: Path, meta: dict) -> SweepResult:
     flat = _read_npz(out / "results.npz")
-    from ..engine.scenarios import Scenario
-
     axes = {k: np.asarray(v) for k, v in meta["axes"].items()}
-    return _labelled(Scenario.from_dict(meta["scenario"]), axes, meta["product"], flat,
-                     meta["engine"], meta["chunk"])
+    return _labelled(meta["scenario"], axes, meta["product"], flat, meta["engine"],
+                     meta["chunk"], meta.get("metric_dims"))
