@@ -3,6 +3,7 @@ held-out checks and the CLI's tuned.json round trip. Short horizons throughout."
 
 import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -272,22 +273,44 @@ def test_heldout_table_batches_scenarios_and_reports_kappa_free_errors(objective
     assert "pose error" in tuning_study.format_heldout({"held": table})
 
 
-def test_auto_engine_takes_the_fast_gradient_only_where_it_repays_its_compile(objective):
-    """tuning.gradient_engine: "auto" is the fast engine from FAST_GRADIENT_BATCH rollouts per
-    call and FAST_GRADIENT_WORK update-steps on (tune_robust's 20 updates at 16 conditions x
-    the paper horizon), the reference below either; an explicit engine is kept; an unknown one
-    is refused by name."""
-    ge, batch, work = tuning.gradient_engine, tuning.FAST_GRADIENT_BATCH, tuning.FAST_GRADIENT_WORK
+def test_auto_engine_takes_the_gradient_that_finishes_first(objective):
+    """tuning.gradient_engine: "auto" is the engine whose predicted compile + run is shorter
+    (the fast one for tune_robust's 20 updates at 16 conditions x the paper horizon, and from
+    two updates at 64; the reference for small batches or short horizons, which never repay
+    the fast gradient's compile); an explicit engine is kept; an unknown one is refused."""
+    ge, times = tuning.gradient_engine, tuning.gradient_times
     assert ge("auto", 21, 16, 4800) == "fast"
     assert ge("auto", 7, 3, 60) == "reference"
     assert ge("auto", 1000, 4, 4800) == "reference"  # small batch: never faster
-    assert ge("auto", 1, batch, work) == "fast" and ge("auto", 1, batch - 1, work) == "reference"
-    assert ge("auto", 1, batch, work - 1) == "reference"
+    assert ge("auto", 21, 16, 300) == "reference"  # the compile is not repaid
+    assert ge("auto", 1, 64, 4800) == "reference" and ge("auto", 3, 64, 4800) == "fast"
+    for work in [(21, 16, 4800), (3, 64, 4800), (7, 3, 60), (50, 32, 1200)]:
+        t = times(*work)
+        assert ge("auto", *work) == min(t, key=lambda e: t[e][0] + t[e][1])
+    (c_ref, r_ref), (c_fast, r_fast) = times(21, 16, 4800)["reference"], times(21, 16, 4800)["fast"]
+    assert c_fast > 5 * c_ref and r_ref > 1.5 * r_fast  # the fast gradient: slow compile, fast run
     assert ge("fast", 1, 1, 1) == "fast" and ge("reference", 10**3, 10**3, 10**3) == "reference"
     with pytest.raises(ValueError, match="engine = 'turbo' is not allowed: one of"):
         ge("turbo", 1, 1, 1)
     with pytest.raises(ValueError, match="RobustObjective: engine = 'turbo'"):
         tuning.RobustObjective(objective.base, PATHS, objective.train, engine="turbo")
+
+
+def test_gradient_costs_are_the_committed_measurements():
+    """tuning.GRADIENT_COSTS, which the engine choice runs on, are the mean compile and the
+    least-squares run-time line of benchmarks/gradient_routes.json, to the printed digits."""
+    stored = Path(__file__).parents[1] / "benchmarks" / "gradient_routes.json"
+    rows = json.loads(stored.read_text())["settings"]["default"]["engines"]
+    assert {r["steps"] for r in rows} == {tuning.COST_STEPS}
+    batch = np.array([r["batch"] for r in rows], float)
+    for engine, cost in tuning.GRADIENT_COSTS.items():
+        run = np.array([r[f"{engine}_update"]["run_s"] for r in rows])
+        fixed, per = np.linalg.lstsq(np.stack([np.ones_like(batch), batch], 1), run,
+                                     rcond=None)[0]
+        compile_s = np.mean([r[f"{engine}_update"]["compile_s"] for r in rows])
+        assert cost.compile_s == pytest.approx(compile_s, abs=0.05), engine
+        assert cost.fixed_s == pytest.approx(fixed, abs=0.05), engine
+        assert cost.per_rollout_s == pytest.approx(per, abs=0.005), engine
 
 
 def test_step_rejection_goes_back_to_the_best_iterate_with_half_the_step(objective):

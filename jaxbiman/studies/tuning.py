@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +23,7 @@ from ..engine.simulate import ENGINES, evaluate
 from ..models.metrics import Summary
 
 __all__ = ["default_cost", "tracking_cost", "TuneResult", "tune", "sensitivity", "GAINS",
-           "gradient_engine", "FAST_GRADIENT_BATCH", "FAST_GRADIENT_WORK", "log_gains",
+           "gradient_engine", "gradient_times", "GRADIENT_COSTS", "GradientCost", "log_gains",
            "with_log_gains", "positive_gains",
            "robust_cost", "batch_cost", "RobustObjective", "tune_robust", "descend",
            "descend_runs", "heldout_table", "heldout_row", "HELDOUT_COLUMNS", "TRACKING_SCALE",
@@ -277,6 +278,9 @@ class TuneResult:
     method: str = "adam"
     trace: dict = dataclasses.field(default_factory=dict)  # method-specific (K,) series
     engine: str | None = None  # simulate engine the rollouts ran on ("reference" or "fast")
+    #: where "auto" chose the engine: ``{engine: (compile_s, run_s)}`` that
+    #: :func:`gradient_times` predicted for each (compare ``compile_seconds`` and ``seconds``)
+    predicted: dict = dataclasses.field(default_factory=dict)
 
     def budget(self, backward_cost: float) -> np.ndarray:
         """(K,) cumulative cost in forward-step equivalents: forward + ``backward_cost`` x
@@ -479,29 +483,51 @@ def _tile_members(sc: Scenario, in_axes, thetas: dict, b: int):
     return sc, in_axes
 
 
-#: ``engine="auto"`` takes the fast engine's gradient for a batch of at least this many
-#: rollouts per call, and only over at least :data:`FAST_GRADIENT_WORK` update-steps: an update
-#: of the fast engine costs about the same at 4 rollouts as at 16 (its ~3,000 scalar kernels per
-#: step are launch-bound), more than the reference's at 4 and less at 16, and its gradient
-#: compiles several times longer (benchmarks/gradient_routes.md; docs/PERFORMANCE.md).
-FAST_GRADIENT_BATCH = 16
-#: value-and-gradient calls x control steps per rollout from which the fast gradient's faster
-#: updates repay its longer compile (at 16 rollouts x 4,800 steps: a few updates).
-FAST_GRADIENT_WORK = 50_000
+class GradientCost(NamedTuple):
+    """What one engine's batched robust-tuning gradient (``value_and_grad`` of
+    :class:`RobustObjective`, 19 log-gains, ``jax.checkpoint`` per step) took, s: its compile,
+    and one update of R rollouts of :data:`COST_STEPS` steps, ``fixed + per_rollout R``."""
+
+    compile_s: float
+    fixed_s: float
+    per_rollout_s: float
+
+
+#: control steps per rollout of the measured updates in :data:`GRADIENT_COSTS`
+COST_STEPS = 4800
+#: measured by ``python benchmarks/gradient_routes.py`` (benchmarks/gradient_routes.json: the
+#: mean compile, and the least-squares line of the update's run time through R = 4, 16 and 64
+#: rollouts; a 2-core machine, 2026-12-17/18). The fast engine's update is launch-bound (about
+#: the same at 4 rollouts as at 16) and compiles several times longer; the reference's grows
+#: with the batch. On another machine both scale alike, and what the choice needs is their
+#: ratio; a program in the persistent compilation cache compiles in seconds, which the model
+#: does not know (pass an engine explicitly then).
+GRADIENT_COSTS = {"reference": GradientCost(49.7, 12.4, 2.39),
+                  "fast": GradientCost(285.1, 27.0, 0.150)}
+
+
+def gradient_times(evaluations: int, rollouts: int, n_steps: int) -> dict:
+    """``{engine: (compile_s, run_s)}``: what a descent of ``evaluations`` value-and-gradient
+    calls, each of ``rollouts`` rollouts (runs x conditions) of ``n_steps`` control steps,
+    would take on each engine by :data:`GRADIENT_COSTS` (run time proportional to the steps)."""
+    out = {}
+    for engine, c in GRADIENT_COSTS.items():
+        update = (c.fixed_s + c.per_rollout_s * rollouts) * n_steps / COST_STEPS
+        out[engine] = (c.compile_s, evaluations * update)
+    return out
 
 
 def gradient_engine(engine: str, evaluations: int, rollouts: int, n_steps: int) -> str:
     """The engine whose batched gradient finishes a descent first: ``engine`` itself unless it
-    is "auto", then "fast" for ``rollouts`` (the vmapped batch of one call: runs x conditions)
-    >= :data:`FAST_GRADIENT_BATCH` and ``evaluations`` (value-and-gradient calls) x
-    ``n_steps`` >= :data:`FAST_GRADIENT_WORK`, else "reference". Both engines give the same
+    is "auto", then the one whose compile plus ``evaluations`` updates (of ``rollouts`` x
+    ``n_steps`` each) :func:`gradient_times` predicts shorter. Both engines give the same
     numbers (tests/test_kernels.py)."""
     if engine not in ENGINES:
         raise ValueError(f"engine = {engine!r} is not allowed: one of {ENGINES}")
     if engine != "auto":
         return engine
-    pays = rollouts >= FAST_GRADIENT_BATCH and evaluations * n_steps >= FAST_GRADIENT_WORK
-    return "fast" if pays else "reference"
+    times = gradient_times(evaluations, rollouts, n_steps)
+    return min(times, key=lambda e: sum(times[e]))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -756,8 +782,13 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
                              "give neither optimizer nor reject, and one learning rate")
         opt = _linesearch_optimizer(linesearch, float(rates[0]), linesearch_steps)
         scales = np.ones_like(rates)
-    engine = gradient_engine(objective.engine, steps + 1, n_runs * objective.conditions,
-                             objective.base.n_steps)
+    work = (steps + 1, n_runs * objective.conditions, objective.base.n_steps)
+    engine = gradient_engine(objective.engine, *work)
+    predicted = gradient_times(*work) if objective.engine == "auto" else {}
+    if predicted and progress:
+        progress(f"engine {engine}: predicted compile + run " + ", ".join(
+            f"{e} {c:.0f} + {r:.0f} s" for e, (c, r) in predicted.items())
+            + " (tuning.GRADIENT_COSTS)")
     if engine != objective.engine:
         objective = dataclasses.replace(objective, engine=engine)
     grad_fn = jax.value_and_grad(objective.cost)
@@ -797,7 +828,8 @@ def descend_runs(objective: RobustObjective, *, steps: int = 20, learning_rates=
                        trace={"learning_rate": trace["scale"][:, r],
                               "rejected": trace["rejected"][:, r],
                               **({"linesearch": trace["linesearch"][:, r]}
-                                 if "linesearch" in trace else {})}, engine=engine)
+                                 if "linesearch" in trace else {})}, engine=engine,
+                       predicted=predicted)
             for r in range(n_runs)]
 
 
