@@ -115,8 +115,8 @@ def test_random_scenarios_fail_validation_or_run_finite(engine, name):
         sc = jax.tree_util.tree_map(np.asarray, sc)  # one leaf type whatever was drawn: one compile
         (value, summary), grad = engine(jnp.log(sc.controller.margin), sc, horizon)
         done = bool(summary.completed)
-        for field, x in vars(summary).items():
-            x = np.asarray(x)
+        for field in summary.keys():
+            x = np.asarray(summary[field])
             if field == "failure_time_s":  # nan exactly when the run completed
                 assert np.isnan(x) == done, (example, changes, summary)
             else:

@@ -45,10 +45,11 @@ __all__ = ["SimState", "Log", "FAILURE_NAMES", "ENGINES", "initial_state", "roll
 ENGINES = ("auto", "fast", "reference")
 
 
-def initial_state(sc: Scenario) -> SimState:
-    """Arms at rest at q0, the ball at rest midway between the hands, adapted terms zero."""
+def initial_state(sc: Scenario, prepared=None) -> SimState:
+    """Arms at rest at q0, the ball at rest midway between the hands, adapted terms zero
+    (``prepared``: the scenario's :func:`~jaxbiman.engine.arrays.prepare`, where built)."""
     dtype = jnp.result_type(sc.q0)
-    x0 = prepare(sc).x0
+    x0 = (prepare(sc) if prepared is None else prepared).x0
     ctrl0 = control.init(sc.controller, sc.arm.n, dtype)
     ctrl0 = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), ctrl0)
     q0 = jnp.asarray(sc.q0, dtype)
@@ -72,10 +73,11 @@ def _choose_engine(engine: str, scenario) -> str:
     return "fast" if is_vmapped(scenario) else "reference"
 
 
-def _fast_scan(sc: Scenario, body, carry0, state0: SimState):
-    """Scan body and initial carry of the fast backend's control step from ``state0``;
+def _fast_scan(prepared, body, carry0, state0: SimState):
+    """Scan body and initial carry of the fast backend's control step from ``state0``
+    (``prepared``: the scenario's :func:`~jaxbiman.engine.arrays.prepare`);
     ``body(row, acc) -> (acc, out)`` folds each row."""
-    p = fast.prepare(prepare(sc))
+    p = fast.prepare(prepared)
 
     def step(carry, k):
         state, token, acc = carry
@@ -87,12 +89,12 @@ def _fast_scan(sc: Scenario, body, carry0, state0: SimState):
 
 
 def _rollout(sc: Scenario, engine: str = "fast"):
+    p = prepare(sc)
     if engine == "reference":
-        p = prepare(sc)
-        return jax.lax.scan(lambda s, k: control_step(Arrays, p, s, k), initial_state(sc),
+        return jax.lax.scan(lambda s, k: control_step(Arrays, p, s, k), initial_state(sc, p),
                             _scan_inputs(sc))
-    step, carry0 = _fast_scan(sc, lambda row, acc: (acc, fast.merge_tree(row)), (),
-                              initial_state(sc))
+    step, carry0 = _fast_scan(p, lambda row, acc: (acc, fast.merge_tree(row)), (),
+                              initial_state(sc, p))
     (state, _, _), log = jax.lax.scan(step, carry0, _scan_inputs(sc))
     return fast.merge_tree(state), log
 
@@ -121,18 +123,18 @@ def _evaluate(sc: Scenario, extra=(), checkpoint: bool | int = False, engine: st
     (:func:`_segmented_scan`)."""
     acc0 = metrics.init(sc.arm.n, jnp.result_type(sc.q0), extra)
     fold = lambda acc, row: metrics.update(acc, row, extra)
+    p = prepare(sc)
     if engine == "reference":
-        p = prepare(sc)
 
         def body(carry, k):
             state, acc = carry
             state, row = control_step(Arrays, p, state, k)
             return (state, fold(acc, row)), None
 
-        carry0 = (initial_state(sc), acc0)
+        carry0 = (initial_state(sc, p), acc0)
     else:
-        body, carry0 = _fast_scan(sc, lambda row, acc: (fold(acc, row), None),
-                                  fast.split_tree(acc0), initial_state(sc))
+        body, carry0 = _fast_scan(p, lambda row, acc: (fold(acc, row), None),
+                                  fast.split_tree(acc0), initial_state(sc, p))
     if checkpoint or engine != "reference":
         # the fast kernels always rematerialise: their reverse mode then compiles and runs
         # faster (docs/PERFORMANCE.md), and the forward pass is unchanged
