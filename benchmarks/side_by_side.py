@@ -15,7 +15,8 @@ device) and the forward-mode derivative of its position error along the vibratio
 
 Writes the JSON (every reading, the machine, the versions and both commits), its Markdown
 table (``jaxbiman.bench.tables.format_side_by_side``) beside it, and that table into
-docs/PERFORMANCE.md between its ``side-by-side`` markers.
+docs/PERFORMANCE.md between its ``side-by-side`` markers (that last only for the default
+``--json``, the run the page cites).
 """
 
 from __future__ import annotations
@@ -87,11 +88,15 @@ def render(doc: dict, json_path: pathlib.Path) -> str:
     sys.path.insert(0, str(ROOT))
     from jaxbiman.bench.tables import format_side_by_side
 
-    text = format_side_by_side(doc)
+    try:
+        source = json_path.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        source = str(json_path)
+    text = format_side_by_side(doc, source)
     json_path.with_suffix(".md").write_text("# This commit, an earlier one and MuJoCo, side by "
                                             "side\n\n" + text)
     page = PERFORMANCE.read_text()
-    if MARKERS[0] in page:
+    if MARKERS[0] in page and source == "benchmarks/side_by_side.json":  # the page's own run
         before, rest = page.split(MARKERS[0], 1)
         after = rest.split(MARKERS[1], 1)[1]
         PERFORMANCE.write_text(f"{before}{MARKERS[0]}\n{text}{MARKERS[1]}{after}")

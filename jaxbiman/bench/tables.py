@@ -238,7 +238,7 @@ def _spread(values, fmt) -> str:
     return f"{fmt(_median(values))} ({fmt(min(values))}–{fmt(max(values))})"
 
 
-def format_side_by_side(doc: dict) -> str:
+def format_side_by_side(doc: dict, source: str = "benchmarks/side_by_side.json") -> str:
     """The headline table of a ``benchmarks/side_by_side.py`` run: each figure of this commit
     and of the earlier one, measured alternately in one run, with their ratios; MuJoCo's rows
     beside jaxbiman's batched engine. Medians over the rounds with their range."""
@@ -270,8 +270,8 @@ def format_side_by_side(doc: dict) -> str:
             f"so; the earlier commit has no margin). MuJoCo's rows are physics only (no "
             f"controller, ball or metrics), "
             f"{doc['options']['mujoco_batch']:,} x {doc['options']['mujoco_steps']:,} steps. "
-            f"Every reading: `benchmarks/side_by_side.json`; this table, rendered from it: "
-            f"`benchmarks/side_by_side.md`.")
+            f"Every reading: `{source}`; this table, rendered from it: "
+            f"`{source.removesuffix('.json')}.md`.")
     rows = [["batched, this commit", _spread(new_b, _n), ratio(new_b, old_b) + " the earlier"],
             ["batched, earlier commit", _spread(old_b, _n), ""],
             ["one rollout, this commit", _spread(new_r, _n), ratio(new_r, old_r) + " the earlier"],

@@ -181,11 +181,13 @@ def from_rows(rows, like):
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
-def columns(M):
-    """The columns of a matrix, as a list of vectors in its layout."""
+def gram(M):
+    """M^T M (n, n) of a (k, n) matrix, in its layout: by columns' dot products on a
+    :class:`Vec`, one array expression on arrays."""
     if isinstance(M, Vec):
-        return [Vec(row[j] for row in M) for j in range(len(M[0]))]
-    return [M[:, j] for j in range(M.shape[-1])]
+        cols = [Vec(row[j] for row in M) for j in range(len(M[0]))]
+        return Vec(Vec(dot(u, w) for w in cols) for u in cols)
+    return jnp.sum(M[:, :, None] * M[:, None, :], axis=0)
 
 
 def rotation_error(R, R_ref):

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from ..arms import robot
-from ..core.algebra import columns, dot, from_rows, mtv, mv
+from ..core.algebra import dot, from_rows, gram, mtv, mv
 from ..core.fields import choice, param
 from ..core.linalg import cho_solve, cholesky
 
@@ -126,10 +126,10 @@ def jacobian_inverse(J, gram_factor, redundancy: Redundancy):
     """``(solve, rates)`` of the joint reference step, in either engine's algebra: for n = 6,
     ``solve(x) = J^-1 x`` through the normal equations J^T J (SPD; cond(J) ~ 8 on the path)
     and ``rates`` None; for n > 6, :func:`redundant_solvers`' J# and rates. ``J``: (6, n);
-    ``gram_factor`` as for :func:`redundant_solvers` (the engine's SPD factorisation)."""
-    cols = columns(J)
-    if len(cols) == 6:
-        normal = gram_factor([[dot(u, w) for w in cols] for u in cols])  # J^T J
+    ``gram_factor`` as for :func:`redundant_solvers` (the engine's SPD factorisation; here
+    also given a matrix in the engine's layout)."""
+    if len(J[0]) == 6:
+        normal = gram_factor(gram(J))  # J^T J
         return (lambda x: normal(mtv(J, x))), None
     return redundant_solvers(J, gram_factor, redundancy)
 
@@ -262,8 +262,8 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
                                 -robot.rotation_error(frames[-1, :3, :3], R0)])
     check_joints(arm.n)
 
-    def gram_factor(A):
-        factor = cholesky(jnp.stack([jnp.stack(r) for r in A]))
+    def gram_factor(A):  # A: a (6, 6) array or nested lists of scalars
+        factor = cholesky(A if isinstance(A, jax.Array) else jnp.stack([jnp.stack(r) for r in A]))
         return lambda b: cho_solve(factor, b)
 
     solve, rates = jacobian_inverse(J, gram_factor,
