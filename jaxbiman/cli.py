@@ -151,7 +151,6 @@ def _parse_axis(text: str):
 
 
 def _summary_metrics() -> tuple:
-
     from .models.metrics import Summary
 
     return Summary.names()

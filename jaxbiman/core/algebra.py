@@ -26,8 +26,8 @@ import jax.numpy as jnp
 from . import linalg
 
 __all__ = ["Vec", "vec", "split", "merge", "dot", "outer", "column", "mv", "mtv", "matmul",
-           "from_rows", "rotation_error", "diag", "diagonal", "concat", "sum_last", "max_all",
-           "apply", "maximum", "minimum", "where", "zeros_like", "norm", "safe_sqrt"]
+           "from_rows", "gram", "rotation_error", "diag", "diagonal", "concat", "sum_last",
+           "max_all", "apply", "maximum", "minimum", "where", "zeros_like", "norm", "safe_sqrt"]
 
 
 class Vec:

@@ -171,6 +171,7 @@ class Summary:
             1 - ||x - x*||/e_max)`` (:mod:`jaxbiman.models.failure`). In (0, 1] while the run holds,
             <= 0 when it fails, continuous in the parameters across the boundary; a hard
             minimum, so its gradient is that of the binding step and check.
+        extra: the user's metrics (:class:`Metric`), ``{name: value}``; empty without them.
     """
 
     completed: jax.Array = metric(())

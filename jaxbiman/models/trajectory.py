@@ -126,8 +126,7 @@ def jacobian_inverse(J, gram_factor, redundancy: Redundancy):
     """``(solve, rates)`` of the joint reference step, in either engine's algebra: for n = 6,
     ``solve(x) = J^-1 x`` through the normal equations J^T J (SPD; cond(J) ~ 8 on the path)
     and ``rates`` None; for n > 6, :func:`redundant_solvers`' J# and rates. ``J``: (6, n);
-    ``gram_factor`` as for :func:`redundant_solvers` (the engine's SPD factorisation; here
-    also given a matrix in the engine's layout)."""
+    ``gram_factor`` as for :func:`redundant_solvers` (the engine's SPD factorisation)."""
     if len(J[0]) == 6:
         normal = gram_factor(gram(J))  # J^T J
         return (lambda x: normal(mtv(J, x))), None
@@ -150,15 +149,15 @@ def redundant_solvers(J, gram_factor, redundancy: Redundancy):
 
     Args:
         J: (6, n) Jacobian at q* (a Vec of rows or a (6, n) array).
-        gram_factor: ``A -> (b -> A^-1 b)`` for the (6, 6) SPD ``A`` given as nested lists:
+        gram_factor: ``A -> (b -> A^-1 b)`` for an SPD matrix ``A`` in J's layout:
             factorises A once, and the returned solver is used for every solve of the step
             (the engine's, with its fusion cuts).
     """
     gram0 = [[dot(J[r], J[c]) for c in range(6)] for r in range(6)]
     lam2 = redundancy.damping**2
-    task_inv = gram_factor([[g + lam2 if r == c else g for c, g in enumerate(row)]
-                            for r, row in enumerate(gram0)])  # (J J^T + lambda^2 I)^-1
-    null_inv = gram_factor(gram0)  # (J J^T)^-1, for the exact projector N
+    task_inv = gram_factor(from_rows([[g + lam2 if r == c else g for c, g in enumerate(row)]
+                                      for r, row in enumerate(gram0)], J))  # (J J^T + l^2 I)^-1
+    null_inv = gram_factor(from_rows(gram0, J))  # (J J^T)^-1, for the exact projector N
     solve = lambda x: mtv(J, task_inv(x))  # J# x
     k = redundancy.gain
 
@@ -262,8 +261,8 @@ def joint_reference_step(arm, base_rotation, start, traj: MinimumJerk, dt, q_pre
                                 -robot.rotation_error(frames[-1, :3, :3], R0)])
     check_joints(arm.n)
 
-    def gram_factor(A):  # A: a (6, 6) array or nested lists of scalars
-        factor = cholesky(A if isinstance(A, jax.Array) else jnp.stack([jnp.stack(r) for r in A]))
+    def gram_factor(A):
+        factor = cholesky(A)
         return lambda b: cho_solve(factor, b)
 
     solve, rates = jacobian_inverse(J, gram_factor,
